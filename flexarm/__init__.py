@@ -1,0 +1,38 @@
+"""flexarm: flexible-joint robot arms on Pinocchio, and the note's fuzzy adaptive control.
+
+The package follows the data flow of the note's Fig. 1: an arm from URDF (:mod:`.arm`),
+elastic joints (:mod:`.joints`) forming the plant (:mod:`.plant`), a desired trajectory
+(:mod:`.trajectory`) through the reference model (:mod:`.reference`), the fuzzy
+adaptation (:mod:`.fuzzy`) inside the controllers (:mod:`.controllers`), integrated by
+the simulator (:mod:`.simulate`) and judged by the metrics (:mod:`.metrics`).
+"""
+
+from flexarm.arm import Arm, load_arm, shipped_urdf
+from flexarm.controllers import Controller, FuzzyAdaptiveController, Observation, PassiveController
+from flexarm.errors import FlexarmError
+from flexarm.joints import JointModel, LinearJoints
+from flexarm.plant import FlexibleJointArm
+from flexarm.reference import ReferenceModel
+from flexarm.simulate import SimulationResult, simulate
+from flexarm.trajectory import Circle, Polyline, Trajectory, square
+
+__all__ = [
+    "Arm",
+    "Circle",
+    "Controller",
+    "FlexarmError",
+    "FlexibleJointArm",
+    "FuzzyAdaptiveController",
+    "JointModel",
+    "LinearJoints",
+    "Observation",
+    "PassiveController",
+    "Polyline",
+    "ReferenceModel",
+    "SimulationResult",
+    "Trajectory",
+    "load_arm",
+    "shipped_urdf",
+    "simulate",
+    "square",
+]

@@ -1,0 +1,107 @@
+"""The ``flexarm`` command line.
+
+``flexarm simulate``      one run: ``metrics.json``, ``timeseries.csv``, ``tracking.png``
+``flexarm fuzzy-export``  the note's fuzzy system as data, with its adaptation surface and curve
+
+Errors print one line, ``error: ...``, on stderr and exit with 2 for bad input and 1 for
+runtime failures; ``--debug`` shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from flexarm.errors import FlexarmError, SimulationError
+from flexarm.scenario import CONTROLLERS, builtin_names, load_scenario
+
+_RUNTIME_ERRORS = (SimulationError,)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``flexarm`` console script; returns the exit code."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        args.run(args)
+    except FlexarmError as exc:
+        if args.debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return 1 if isinstance(exc, _RUNTIME_ERRORS) else 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="flexarm",
+        description="Flexible-joint arms and the direct fuzzy adaptive composite controller.",
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    sim = sub.add_parser("simulate", help="simulate one run and write its results")
+    sim.add_argument("--controller", choices=CONTROLLERS, help="default: the scenario's")
+    source = sim.add_mutually_exclusive_group()
+    source.add_argument(
+        "--plant", choices=builtin_names(), default=None,
+        help="a built-in scenario of the note (default: nominal)",
+    )
+    source.add_argument("--scenario", type=Path, help="a scenario TOML file (docs/scenarios.md)")
+    sim.add_argument("--duration", type=float, help="simulated time [s] (default: one lap)")
+    sim.add_argument("--rtol", type=float, help="relative tolerance of the integrator")
+    sim.add_argument("--atol", type=float, help="absolute tolerance of the integrator")
+    sim.add_argument("--out", type=Path, required=True, help="output folder")
+    sim.set_defaults(run=_simulate)
+
+    fz = sub.add_parser("fuzzy-export", help="write the note's fuzzy system and its surfaces")
+    fz.add_argument("--out", type=Path, required=True, help="output folder")
+    fz.set_defaults(run=_fuzzy_export)
+    return parser
+
+
+def _simulate(args: argparse.Namespace) -> None:
+    from flexarm.figures import plot_tracking
+    from flexarm.metrics import evaluate
+    from flexarm.results import write_json, write_timeseries
+    from flexarm.simulate import simulate
+
+    source = args.scenario if args.scenario is not None else args.plant or "nominal"
+    scenario = load_scenario(source)
+    if args.controller is not None:
+        scenario = scenario.with_controller(args.controller)
+    scenario = scenario.with_simulation(duration=args.duration, rtol=args.rtol, atol=args.atol)
+    plant = scenario.build_plant()
+    trajectory = scenario.build_trajectory()
+    controller = scenario.build_controller()
+    result = simulate(
+        plant, controller, trajectory, reference=scenario.build_reference(),
+        **scenario.simulation_settings(),
+    )
+    metrics = evaluate(result, trajectory)
+    out: Path = args.out
+    write_json(metrics.to_dict(), out / "metrics.json")
+    write_timeseries(result, out / "timeseries.csv")
+    title = f"{controller.name} controller, {scenario.name} plant"
+    plot_tracking(result, out / "tracking.png", title)
+    overshoot = "n/a" if metrics.overshoot_m is None else f"{metrics.overshoot_m:.4f} m"
+    print(
+        f"{title}: overshoot {overshoot}, RMS path error {metrics.rms_path_error_m:.4f} m, "
+        f"{result.rhs_evaluations} evaluations in {result.wall_time_s:.2f} s -> {out}"
+    )
+
+
+def _fuzzy_export(args: argparse.Namespace) -> None:
+    from flexarm.fuzzy import note_gain_schedule, write_fuzzy_export
+
+    write_fuzzy_export(note_gain_schedule(), args.out)
+    print(f"fuzzy system, adaptation surface and curve -> {args.out}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

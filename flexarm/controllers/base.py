@@ -1,0 +1,106 @@
+"""What every controller is: a map from (time, measured state, reference) to motor torque.
+
+The simulator builds an :class:`Observation` once per right-hand-side evaluation and asks
+the controller for τ and, for adaptive laws, the derivative of its internal state z.
+Logging happens once per output sample, after integration, through :meth:`Controller.log`;
+validation of the plant happens once, in :meth:`Controller.bind`.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar
+
+import numpy as np
+
+from flexarm.arm import ArmTerms
+
+if TYPE_CHECKING:
+    from flexarm.plant import FlexibleJointArm
+    from flexarm.trajectory import Trajectory
+
+
+@dataclass(frozen=True)
+class Observation:
+    """Everything a controller may use at one instant.
+
+    Attributes:
+        t: time [s].
+        q, dq: link positions [rad] and velocities [rad/s], (n,).
+        qm, dqm: motor positions [rad] and velocities [rad/s], (n,).
+        arm: link-side terms at (q, q̇): M, C q̇, J, end-effector position and velocity.
+        y_ref: reference-model output y_m = [p_m, v_m] of Eq. (7) [m, m/s], (2m,).
+        p_d, v_d: desired task position [m] and velocity [m/s] (the input u_m), (m,).
+    """
+
+    t: float
+    q: np.ndarray
+    dq: np.ndarray
+    qm: np.ndarray
+    dqm: np.ndarray
+    arm: ArmTerms
+    y_ref: np.ndarray
+    p_d: np.ndarray
+    v_d: np.ndarray
+
+    @property
+    def y(self) -> np.ndarray:
+        """Plant output y_p = [p, ṗ] of Eq. (5) [m, m/s], (2m,)."""
+        return np.concatenate([self.arm.position, self.arm.velocity])
+
+    @property
+    def error(self) -> np.ndarray:
+        """Output tracking error e_y = y_m − y_p of Eq. (10) [m, m/s], (2m,)."""
+        return self.y_ref - self.y
+
+
+class Controller(ABC):
+    """Base of all controllers.
+
+    Subclasses are frozen dataclasses of their parameters; they implement
+    :meth:`torque` and, if adaptive, set ``state_size`` and implement
+    :meth:`initial_state` and :meth:`state_derivative`.
+
+    Attributes:
+        name: short name used on the command line and in output folders.
+        state_size: length of the internal state z (0 for static laws).
+    """
+
+    name: ClassVar[str] = "controller"
+    state_size: ClassVar[int] = 0
+
+    def bind(self, plant: FlexibleJointArm, trajectory: Trajectory | None) -> Controller:
+        """Check the controller fits the plant and precompute what it needs.
+
+        Returns the controller to simulate with (``self`` unless something was
+        precomputed). Raises :class:`~flexarm.errors.ControllerError` on a mismatch.
+        """
+        return self
+
+    def log_names(self, plant: FlexibleJointArm) -> tuple[str, ...]:
+        """Names of the quantities :meth:`log` returns for this plant, in order."""
+        return ()
+
+    def initial_state(self, obs: Observation) -> np.ndarray:
+        """Internal state z at t = 0 (empty for static laws)."""
+        return np.zeros(self.state_size)
+
+    @abstractmethod
+    def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
+        """Motor torque τ [N·m], shape (n,)."""
+
+    def state_derivative(self, obs: Observation, z: np.ndarray) -> np.ndarray:
+        """ż of the internal state (empty for static laws)."""
+        return np.zeros(self.state_size)
+
+    def log(self, obs: Observation, z: np.ndarray) -> np.ndarray:
+        """Values of the logged quantities :meth:`log_names` at this instant."""
+        return np.zeros(0)
+
+    def torque_and_log(self, obs: Observation, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(:meth:`torque`, :meth:`log`) together, for the simulator's output samples.
+
+        Override where the two share work (the fuzzy gains), so it is done once.
+        """
+        return self.torque(obs, z), self.log(obs, z)

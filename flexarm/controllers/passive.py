@@ -1,0 +1,21 @@
+"""The passive controller: zero motor torque (free response of the plant)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from flexarm.controllers.base import Controller, Observation
+
+
+@dataclass(frozen=True)
+class PassiveController(Controller):
+    """τ = 0: the unforced plant, for free responses and energy checks."""
+
+    name: ClassVar[str] = "passive"
+
+    def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
+        """Zero torque [N·m]."""
+        return np.zeros_like(obs.q)

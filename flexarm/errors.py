@@ -1,0 +1,43 @@
+"""The one exception hierarchy of flexarm.
+
+Every error the library raises on purpose is a :class:`FlexarmError`; the subclass names
+the area. Messages name the offending value, the field or file, and what is allowed.
+"""
+
+from __future__ import annotations
+
+
+class FlexarmError(Exception):
+    """Root of every error flexarm raises on purpose."""
+
+
+class UrdfError(FlexarmError):
+    """A URDF file cannot be read, or describes an arm flexarm cannot model."""
+
+
+class ScenarioError(FlexarmError):
+    """A scenario (TOML file or mapping) has an unknown key, a wrong type or a bad value."""
+
+
+class JointModelError(FlexarmError):
+    """A joint model (springs, motors, friction) has invalid parameters."""
+
+
+class TrajectoryError(FlexarmError):
+    """A trajectory is ill-defined or leaves the arm's workspace."""
+
+
+class FuzzyError(FlexarmError):
+    """A fuzzy system (sets, rules, universes) is ill-defined."""
+
+
+class ControllerError(FlexarmError):
+    """A controller has invalid parameters or was given an incompatible plant."""
+
+
+class SimulationError(FlexarmError):
+    """An integration failed or diverged; the message carries the time and the state."""
+
+
+class ExportError(FlexarmError):
+    """Results, figures or animations cannot be written."""

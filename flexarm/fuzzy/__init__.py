@@ -1,0 +1,49 @@
+"""Fuzzy adaptation of the note (Sec. IV): a fast Mamdani engine and the note's system.
+
+* :mod:`.sets` -- membership sets (Eq. 16 and saturating end sets);
+* :mod:`.engine` -- :class:`MamdaniSystem`, MIN/MIN inference and the note's centre of
+  gravity over the implied sets (Eqs. 17-25), exact and fast;
+* :mod:`.note` -- the note's rule tables, gains and calibrated sets, and the per-axis
+  :class:`FuzzyGainSchedule` (Eqs. 13-14);
+* :mod:`.export` -- the schedule as data (``fuzzy.json``) and its adaptation surface and
+  curve (the note's Figs. 5 and 6).
+"""
+
+from flexarm.fuzzy.engine import MamdaniBank, MamdaniSystem
+from flexarm.fuzzy.export import (
+    adaptation_curve,
+    adaptation_surface,
+    load_fuzzy_export,
+    schedule_from_dict,
+    schedule_to_dict,
+    write_fuzzy_export,
+)
+from flexarm.fuzzy.note import FuzzyGainSchedule, build_note_schedule, note_gain_schedule
+from flexarm.fuzzy.sets import (
+    Gauss,
+    GaussLeftShoulder,
+    GaussRightShoulder,
+    MembershipSet,
+    Sigmoid,
+    set_from_dict,
+)
+
+__all__ = [
+    "FuzzyGainSchedule",
+    "Gauss",
+    "GaussLeftShoulder",
+    "GaussRightShoulder",
+    "MamdaniBank",
+    "MamdaniSystem",
+    "MembershipSet",
+    "Sigmoid",
+    "adaptation_curve",
+    "adaptation_surface",
+    "build_note_schedule",
+    "load_fuzzy_export",
+    "note_gain_schedule",
+    "schedule_from_dict",
+    "schedule_to_dict",
+    "set_from_dict",
+    "write_fuzzy_export",
+]

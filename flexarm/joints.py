@@ -1,0 +1,118 @@
+"""Elastic joints: the motors and springs that Eqs. (1)-(2) add to the rigid links.
+
+A joint model tells the plant (:class:`flexarm.plant.FlexibleJointArm`) four things,
+per joint: the motor rotor inertia J_m, the torque the spring transmits for a deflection
+δ = q_m − q, the friction torque on the motor, and the inertial coupling between motor
+and link accelerations. The linear model of the note has a constant spring, no friction
+and no coupling; richer models (the note's nonlinear joints) answer the same questions,
+so they slot in beside it without touching the plant.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from flexarm.errors import JointModelError
+
+
+class JointModel(Protocol):
+    """What the plant needs from a joint model; all arrays have shape (n,)."""
+
+    @property
+    def motor_inertia(self) -> np.ndarray:
+        """Motor rotor inertias J_m [kg·m²] (the diagonal of J_m in Eq. 2)."""
+        ...
+
+    def for_joints(self, n: int) -> JointModel:
+        """The model with every parameter broadcast to n joints (or a JointModelError)."""
+        ...
+
+    def spring_torque(self, deflection: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        """Torque [N·m] the joint transmits: on the link +τ_s, on the motor −τ_s.
+
+        Args:
+            deflection: δ = q_m − q [rad].
+            rate: δ̇ = q̇_m − q̇ [rad/s].
+        """
+        ...
+
+    def spring_energy(self, deflection: np.ndarray) -> float:
+        """Potential energy [J] stored in the springs at deflection δ [rad]."""
+        ...
+
+    def motor_friction(self, dqm: np.ndarray) -> np.ndarray:
+        """Friction torque [N·m] acting on the motors at motor velocity q̇_m [rad/s]."""
+        ...
+
+    def coupling(self) -> np.ndarray | None:
+        """Constant motor-link inertial coupling S [kg·m²] of the full model, or None.
+
+        With S, the plant's accelerations solve [[M, S], [Sᵀ, J_m]] [q̈; q̈_m] = rhs
+        (Spong's reduced model is S = 0).
+        """
+        ...
+
+
+def broadcast(value: float | np.ndarray | list[float], n: int, name: str) -> np.ndarray:
+    """A scalar or per-joint parameter as an array of shape (n,), or a JointModelError."""
+    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    if arr.ndim != 1 or arr.size not in (1, n):
+        raise JointModelError(f"{name}: expected a scalar or {n} values, got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise JointModelError(f"{name}: values must be finite, got {arr.tolist()}")
+    return np.broadcast_to(arr, (n,)).copy()
+
+
+def require_positive(values: np.ndarray, name: str, unit: str) -> None:
+    """Raise a JointModelError naming the first joint whose value is not > 0."""
+    bad = np.flatnonzero(~(values > 0))
+    if bad.size:
+        j = int(bad[0])
+        raise JointModelError(
+            f"joint {j + 1}: {name} must be > 0 {unit}, got {values[j]:g}"
+        )
+
+
+@dataclass(frozen=True)
+class LinearJoints:
+    """The note's linear joints, Eqs. (1)-(2): τ_s = k (q_m − q), no friction, no coupling.
+
+    Attributes:
+        stiffness: k [N·m/rad], a scalar or one per joint (note: 500 nominal, 200 soft).
+        motor_inertia: J_m [kg·m²], a scalar or one per joint (note: 1).
+    """
+
+    stiffness: float | np.ndarray = 500.0
+    motor_inertia: float | np.ndarray = 1.0
+
+    def __post_init__(self) -> None:
+        k = np.atleast_1d(np.asarray(self.stiffness, dtype=float))
+        jm = np.atleast_1d(np.asarray(self.motor_inertia, dtype=float))
+        require_positive(k, "stiffness", "N·m/rad")
+        require_positive(jm, "motor_inertia", "kg·m²")
+
+    def for_joints(self, n: int) -> LinearJoints:
+        """This model with stiffness and motor inertia as arrays of shape (n,)."""
+        return LinearJoints(
+            stiffness=broadcast(self.stiffness, n, "stiffness"),
+            motor_inertia=broadcast(self.motor_inertia, n, "motor_inertia"),
+        )
+
+    def spring_torque(self, deflection: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        """k δ [N·m], Eqs. (1)-(2)."""
+        return self.stiffness * deflection
+
+    def spring_energy(self, deflection: np.ndarray) -> float:
+        """½ δᵀ k δ [J]."""
+        return float(0.5 * np.sum(self.stiffness * deflection**2))
+
+    def motor_friction(self, dqm: np.ndarray) -> np.ndarray:
+        """Zero: the note's linear model has no friction."""
+        return np.zeros_like(dqm)
+
+    def coupling(self) -> None:
+        """None: the linear model neglects motor-link inertial coupling."""
+        return None

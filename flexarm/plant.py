@@ -1,0 +1,96 @@
+"""The flexible-joint arm: rigid links from Pinocchio plus a joint model, Eqs. (1)-(2).
+
+State layout (length 4n): ``x = [q, q̇, q_m, q̇_m]``, link positions [rad], link
+velocities [rad/s], motor positions [rad], motor velocities [rad/s].
+
+Equations of motion, with δ = q_m − q, τ_s the spring torque, τ_f the motor friction and
+S the motor-link coupling of the joint model (:mod:`flexarm.joints`)::
+
+    M(q) q̈ + C(q, q̇) q̇ + S q̈_m = τ_s(δ, δ̇)            (Eq. 1: M q̈ + C q̇ − k δ = 0)
+    Sᵀ q̈ + J_m q̈_m           = τ − τ_s(δ, δ̇) − τ_f(q̇_m)  (Eq. 2: J_m q̈_m + k δ = τ)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexarm.arm import Arm, ArmTerms
+from flexarm.joints import JointModel
+
+
+class FlexibleJointArm:
+    """An elastic-joint arm: an :class:`~flexarm.arm.Arm` and a joint model.
+
+    Args:
+        arm: the link side (Pinocchio).
+        joints: the joint model, e.g. :class:`flexarm.joints.LinearJoints`; scalar
+            parameters are broadcast to the arm's joints.
+
+    Raises:
+        JointModelError: a per-joint parameter has the wrong length.
+    """
+
+    def __init__(self, arm: Arm, joints: JointModel) -> None:
+        self.arm = arm
+        self.joints = joints.for_joints(arm.nq)
+        self.n = arm.nq
+        self._jm = self.joints.motor_inertia
+        self._coupling = self.joints.coupling()
+
+    @property
+    def state_size(self) -> int:
+        """Length 4n of the state ``[q, q̇, q_m, q̇_m]``."""
+        return 4 * self.n
+
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Views ``(q, dq, qm, dqm)`` of a state vector (or of an (N, 4n) array of states)."""
+        n = self.n
+        return x[..., :n], x[..., n : 2 * n], x[..., 2 * n : 3 * n], x[..., 3 * n : 4 * n]
+
+    def accelerations(
+        self, terms: ArmTerms, x: np.ndarray, tau: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Link and motor accelerations ``(q̈, q̈_m)`` [rad/s²] from Eqs. (1)-(2).
+
+        Args:
+            terms: the link-side terms at this state's (q, q̇), from ``arm.terms``.
+            x: the plant state.
+            tau: motor torques τ [N·m], shape (n,).
+        """
+        q, dq, qm, dqm = self.split(x)
+        spring = self.joints.spring_torque(qm - q, dqm - dq)
+        link_rhs = spring - terms.h
+        motor_rhs = tau - spring - self.joints.motor_friction(dqm)
+        if self._coupling is None:
+            return np.linalg.solve(terms.M, link_rhs), motor_rhs / self._jm
+        S = self._coupling
+        n = self.n
+        full = np.empty((2 * n, 2 * n))
+        full[:n, :n] = terms.M
+        full[:n, n:] = S
+        full[n:, :n] = S.T
+        full[n:, n:] = np.diag(self._jm)
+        acc = np.linalg.solve(full, np.concatenate([link_rhs, motor_rhs]))
+        return acc[:n], acc[n:]
+
+    def derivative(
+        self, x: np.ndarray, tau: np.ndarray, terms: ArmTerms | None = None
+    ) -> np.ndarray:
+        """ẋ for the plant state x under motor torques τ [N·m]."""
+        q, dq, _, dqm = self.split(x)
+        if terms is None:
+            terms = self.arm.terms(q, dq)
+        ddq, ddqm = self.accelerations(terms, x, tau)
+        return np.concatenate([dq, ddq, dqm, ddqm])
+
+    def energy(self, x: np.ndarray) -> float:
+        """Total mechanical energy [J]: link and motor kinetic energy plus spring energy.
+
+        With coupling S the kinetic energy has the cross term q̇ᵀ S q̇_m.
+        """
+        q, dq, qm, dqm = self.split(x)
+        M = self.arm.mass_matrix(q)
+        kinetic = 0.5 * dq @ M @ dq + 0.5 * np.sum(self._jm * dqm**2)
+        if self._coupling is not None:
+            kinetic += dq @ self._coupling @ dqm
+        return float(kinetic + self.joints.spring_energy(qm - q))

@@ -1,0 +1,75 @@
+"""The reference model of Eqs. (6)-(9): the ideal closed-loop response y_m to u_m.
+
+State ``x_m = [p_m, v_m]`` (m task positions [m], then m velocities [m/s]), output
+``y_m = C_m x_m = x_m`` (Eq. 7, C_m = I), input ``u_m = [p_d, v_d]`` (Eq. 8).
+
+Two forms are offered, because the note's Eq. (9) is not self-consistent
+(docs/reference_model.md has the evidence for the default):
+
+``"standard"`` (default)
+    the second-order model p̈_m + 2ζω_n ṗ_m + ω_n² p_m = ω_n² p_d, i.e. ṗ_m = v_m and
+    v̇_m = ω_n² (p_d − p_m) − 2ζω_n v_m. Its velocity output is the derivative of its
+    position output.
+``"printed"``
+    A_m, B_m exactly as printed in Eq. (9): ṗ_m = v_d (the position states integrate the
+    desired velocity and ignore v_m), v̇_m = ω_n² (p_d − p_m) − 2ζω_n v_m. Started on the
+    trajectory, p_m equals p_d and v_m decays to zero.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from flexarm.errors import ScenarioError
+
+ReferenceForm = Literal["standard", "printed"]
+FORMS: tuple[ReferenceForm, ...] = ("standard", "printed")
+
+
+@dataclass(frozen=True)
+class ReferenceModel:
+    """Second-order reference model per task axis, Eqs. (6)-(9).
+
+    Attributes:
+        omega_n: undamped natural frequency ω_n [rad/s] (note: 10).
+        zeta: damping ratio ζ [-] (note: 0.9).
+        form: ``"standard"`` or ``"printed"`` (see the module docstring).
+    """
+
+    omega_n: float = 10.0
+    zeta: float = 0.9
+    form: ReferenceForm = "standard"
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.omega_n) and self.omega_n > 0):
+            raise ScenarioError(f"reference.omega_n must be > 0 rad/s, got {self.omega_n}")
+        if not (np.isfinite(self.zeta) and self.zeta > 0):
+            raise ScenarioError(f"reference.zeta must be > 0, got {self.zeta}")
+        if self.form not in FORMS:
+            raise ScenarioError(f"reference.form must be one of {FORMS}, got {self.form!r}")
+
+    def matrices(self, m: int) -> tuple[np.ndarray, np.ndarray]:
+        """(A_m, B_m) of Eq. (9) for m task axes, shapes (2m, 2m) and (2m, 2m).
+
+        For m = 2 and ``form="printed"`` these are exactly the printed matrices.
+        """
+        eye, zero = np.eye(m), np.zeros((m, m))
+        w2, d = self.omega_n**2, 2.0 * self.zeta * self.omega_n
+        if self.form == "printed":
+            A = np.block([[zero, zero], [-w2 * eye, -d * eye]])
+            B = np.block([[zero, eye], [w2 * eye, zero]])
+        else:
+            A = np.block([[zero, eye], [-w2 * eye, -d * eye]])
+            B = np.block([[zero, zero], [w2 * eye, zero]])
+        return A, B
+
+    def initial_state(self, p_d: np.ndarray) -> np.ndarray:
+        """Start at rest on the trajectory's first point: x_m(0) = [p_d(0), 0].
+
+        The note's arm starts from rest; a reference model started at the desired speed
+        would demand an instantaneous jump of the end-effector velocity.
+        """
+        return np.concatenate([p_d, np.zeros_like(p_d)])

@@ -1,0 +1,80 @@
+"""Writing a run to disk: ``metrics.json`` and ``timeseries.csv``, never half-written.
+
+Every file is written to a temporary file in its destination folder and renamed into
+place, so an interrupted run leaves either the old file or the new one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexarm.errors import ExportError
+from flexarm.simulate import SimulationResult
+
+
+@contextlib.contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        os.close(fd)
+    except OSError as exc:
+        raise ExportError(f"cannot write {path}: {exc}") from exc
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise ExportError(f"cannot write {path}: {exc}") from exc
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_json(data: Any, path: Path) -> None:
+    """Write ``data`` as indented JSON, atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+
+
+def timeseries_columns(result: SimulationResult) -> dict[str, np.ndarray]:
+    """The columns of ``timeseries.csv``, by name, in order.
+
+    ``t``; ``q1..``, ``dq1..``, ``qm1..``, ``dqm1..``, ``tau1..``; the output ``x, y, vx,
+    vy`` (task names); the reference-model output ``x_ref, .., vx_ref, ..``; the desired
+    ``x_d, y_d``; then the controller's logged quantities.
+    """
+    cols: dict[str, np.ndarray] = {"t": result.t}
+    for name, arr in (
+        ("q", result.q), ("dq", result.dq), ("qm", result.qm), ("dqm", result.dqm),
+        ("tau", result.tau),
+    ):
+        for j in range(arr.shape[1]):
+            cols[f"{name}{j + 1}"] = arr[:, j]
+    names = result.task_names
+    output = list(names) + [f"v{a}" for a in names]
+    for i, name in enumerate(output):
+        cols[name] = result.y[:, i]
+    for i, name in enumerate(output):
+        cols[f"{name}_ref"] = result.y_ref[:, i]
+    for i, name in enumerate(names):
+        cols[f"{name}_d"] = result.p_d[:, i]
+    cols.update(result.logs)
+    return cols
+
+
+def write_timeseries(result: SimulationResult, path: Path) -> None:
+    """Write :func:`timeseries_columns` as CSV with a header row, atomically."""
+    cols = timeseries_columns(result)
+    table = np.column_stack(list(cols.values()))
+    with atomic_path(path) as tmp:
+        np.savetxt(tmp, table, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")

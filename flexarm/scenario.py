@@ -1,0 +1,298 @@
+"""Scenarios: a whole experiment (arm, joints, trajectory, reference, controller, solver) in TOML.
+
+The note's plants ship as built-in scenarios (``flexarm/scenarios/*.toml``); a user's file
+uses the same schema (docs/scenarios.md). Paths inside a file are relative to the file.
+Every key is checked: unknown keys, wrong types, non-finite or out-of-range numbers are
+:class:`~flexarm.errors.ScenarioError` naming the file and the dotted key.
+
+Schema (every section and key optional; defaults are the note's nominal experiment)::
+
+    [arm]        urdf = "file.urdf", end_effector = "frame"
+    [joints]     model = "linear", stiffness = 500.0, motor_inertia = 1.0
+    [trajectory] kind = "square", side = 12.6, center = [0, 0], duration = 60.0
+                 (kind = "circle": radius, center, duration, start_angle)
+    [reference]  form = "standard" | "printed", omega_n = 10.0, zeta = 0.9
+    [controller] kind = "fuzzy" | "passive", fast_gain = 35.0, fuzzy = "fuzzy.json"
+    [simulation] duration, rtol, atol, method, sample_rate
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from flexarm.arm import load_arm
+from flexarm.controllers import Controller, FuzzyAdaptiveController, PassiveController
+from flexarm.errors import FlexarmError, ScenarioError
+from flexarm.joints import LinearJoints
+from flexarm.plant import FlexibleJointArm
+from flexarm.reference import FORMS, ReferenceModel
+from flexarm.simulate import DEFAULT_ATOL, DEFAULT_METHOD, DEFAULT_RTOL, DEFAULT_SAMPLE_RATE
+from flexarm.trajectory import Circle, Trajectory, square
+
+CONTROLLERS = ("fuzzy", "passive")
+JOINT_MODELS = ("linear",)
+TRAJECTORIES = ("square", "circle")
+_METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+
+# Allowed keys per section: key -> (kind, range). Kinds: "str"; "number"; "numbers" (a number
+# or a list of them, one per joint); "point" ([x, y]). Ranges: "" (any), "positive", "nonnegative".
+_SCHEMA: dict[str, dict[str, tuple[str, str]]] = {
+    "": {"name": ("str", ""), "description": ("str", "")},
+    "arm": {"urdf": ("str", ""), "end_effector": ("str", "")},
+    "joints": {
+        "model": ("str", ""),
+        "stiffness": ("numbers", "positive"),
+        "motor_inertia": ("numbers", "positive"),
+    },
+    "trajectory": {
+        "kind": ("str", ""),
+        "side": ("number", "positive"),
+        "radius": ("number", "positive"),
+        "center": ("point", ""),
+        "duration": ("number", "positive"),
+        "start_angle": ("number", ""),
+    },
+    "reference": {
+        "form": ("str", ""),
+        "omega_n": ("number", "positive"),
+        "zeta": ("number", "positive"),
+    },
+    "controller": {
+        "kind": ("str", ""),
+        "fast_gain": ("numbers", "nonnegative"),
+        "fuzzy": ("str", ""),
+    },
+    "simulation": {
+        "duration": ("number", "positive"),
+        "rtol": ("number", "positive"),
+        "atol": ("number", "positive"),
+        "method": ("str", ""),
+        "sample_rate": ("number", "positive"),
+    },
+}
+_KIND_TEXT = {
+    "str": "a string",
+    "number": "a number",
+    "numbers": "a number or a list of numbers",
+    "point": "[x, y] in m",
+}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario.
+
+    Attributes:
+        data: the scenario as nested mappings (sections of the schema), validated.
+        source: the file it came from (relative paths resolve against its folder), or None.
+    """
+
+    data: Mapping[str, Any] = field(default_factory=dict)
+    source: Path | None = None
+
+    def __post_init__(self) -> None:
+        _validate(self.data, self._where)
+
+    @property
+    def name(self) -> str:
+        """The scenario's name (its ``name`` key, else the file stem)."""
+        default = self.source.stem if self.source is not None else "custom"
+        return str(self.data.get("name", default))
+
+    @property
+    def _where(self) -> str:
+        return str(self.source) if self.source is not None else "scenario"
+
+    def section(self, name: str) -> Mapping[str, Any]:
+        """One section of the scenario (empty if absent)."""
+        return self.data.get(name, {})
+
+    def with_controller(self, kind: str) -> Scenario:
+        """The same scenario with another controller kind.
+
+        The controller's other settings are kept only when the kind is unchanged.
+        """
+        if kind not in CONTROLLERS:
+            raise ScenarioError(f"controller must be one of {', '.join(CONTROLLERS)}, got {kind!r}")
+        data = dict(self.data)
+        current = dict(self.section("controller"))
+        data["controller"] = current if current.get("kind", "fuzzy") == kind else {"kind": kind}
+        data["controller"]["kind"] = kind
+        return Scenario(data, self.source)
+
+    def with_simulation(self, **settings: Any) -> Scenario:
+        """The same scenario with some ``[simulation]`` settings replaced (None: unchanged)."""
+        data = dict(self.data)
+        sim = dict(self.section("simulation"))
+        sim.update({k: v for k, v in settings.items() if v is not None})
+        data["simulation"] = sim
+        return Scenario(data, self.source)
+
+    def resolve(self, relative: str) -> Path:
+        """A path from the file, relative to the file's folder."""
+        path = Path(relative)
+        if not path.is_absolute() and self.source is not None:
+            path = self.source.parent / path
+        return path
+
+    def build_plant(self) -> FlexibleJointArm:
+        """The arm of ``[arm]`` with the joints of ``[joints]``."""
+        arm_spec = self.section("arm")
+        urdf = self.resolve(arm_spec["urdf"]) if "urdf" in arm_spec else None
+        arm = load_arm(urdf, arm_spec.get("end_effector"))
+        joints = self.section("joints")
+        model = LinearJoints(
+            stiffness=joints.get("stiffness", 500.0),
+            motor_inertia=joints.get("motor_inertia", 1.0),
+        )
+        try:
+            return FlexibleJointArm(arm, model)
+        except FlexarmError as exc:
+            raise ScenarioError(f"{self._where}: [joints]: {exc}") from exc
+
+    def build_trajectory(self) -> Trajectory:
+        """The trajectory of ``[trajectory]`` (default: the note's square)."""
+        spec = self.section("trajectory")
+        kind = spec.get("kind", "square")
+        center = tuple(spec.get("center", (0.0, 0.0)))
+        duration = spec.get("duration", 60.0)
+        if kind == "circle":
+            if "radius" not in spec:
+                raise ScenarioError(f"{self._where}: trajectory.radius is required for a circle")
+            return Circle(spec["radius"], center, duration, spec.get("start_angle", 0.0))
+        return square(spec.get("side", 12.6), center, duration)
+
+    def build_reference(self) -> ReferenceModel:
+        """The reference model of ``[reference]``."""
+        return ReferenceModel(**self.section("reference"))
+
+    def build_controller(self) -> Controller:
+        """The controller of ``[controller]``."""
+        spec = dict(self.section("controller"))
+        kind = spec.pop("kind", "fuzzy")
+        if kind == "passive":
+            return PassiveController()
+        fast_gain = spec.get("fast_gain", 35.0)
+        fast_gain = tuple(fast_gain) if isinstance(fast_gain, list) else fast_gain
+        if "fuzzy" in spec:
+            from flexarm.fuzzy import load_fuzzy_export
+
+            schedule = load_fuzzy_export(self.resolve(spec["fuzzy"]))
+            return FuzzyAdaptiveController(schedule=schedule, fast_gain=fast_gain)
+        return FuzzyAdaptiveController(fast_gain=fast_gain)
+
+    def simulation_settings(self) -> dict[str, Any]:
+        """Keyword arguments for :func:`flexarm.simulate.simulate` from ``[simulation]``."""
+        sim = self.section("simulation")
+        return {
+            "duration": sim.get("duration"),
+            "rtol": sim.get("rtol", DEFAULT_RTOL),
+            "atol": sim.get("atol", DEFAULT_ATOL),
+            "method": sim.get("method", DEFAULT_METHOD),
+            "sample_rate": sim.get("sample_rate", DEFAULT_SAMPLE_RATE),
+        }
+
+
+def builtin_names() -> tuple[str, ...]:
+    """Names of the built-in scenarios (the note's plants)."""
+    folder = Path(str(resources.files("flexarm") / "scenarios"))
+    return tuple(sorted(p.stem for p in folder.glob("*.toml")))
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A built-in scenario by name (``"nominal"``, ``"soft"``) or a TOML file by path.
+
+    Raises:
+        ScenarioError: unknown name, unreadable file, invalid TOML or invalid content.
+    """
+    text_name = str(name_or_path)
+    if text_name in builtin_names():
+        path = Path(str(resources.files("flexarm") / "scenarios" / f"{text_name}.toml"))
+    else:
+        path = Path(name_or_path)
+        if not path.is_file():
+            raise ScenarioError(
+                f"no scenario file {text_name!r} and no built-in scenario of that name "
+                f"(built-in: {', '.join(builtin_names())})"
+            )
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: invalid TOML: {exc}") from exc
+    return Scenario(data, path)
+
+
+def _validate(data: Mapping[str, Any], where: str) -> None:
+    """Check every section and key against the schema; ScenarioError on the first problem."""
+    for key, value in data.items():
+        if key in _SCHEMA and key:
+            if not isinstance(value, Mapping):
+                raise ScenarioError(f"{where}: [{key}] must be a table, got {value!r}")
+            _validate_section(key, value, where)
+        elif key in _SCHEMA[""]:
+            _check_value("", key, value, where)
+        else:
+            sections = ", ".join(f"[{s}]" for s in _SCHEMA if s)
+            raise ScenarioError(f"{where}: unknown key {key!r}; sections are {sections}")
+    _check_choices(data, where)
+
+
+def _validate_section(section: str, values: Mapping[str, Any], where: str) -> None:
+    allowed = _SCHEMA[section]
+    for key, value in values.items():
+        if key not in allowed:
+            raise ScenarioError(
+                f"{where}: unknown key {section}.{key}; allowed: {', '.join(allowed)}"
+            )
+        _check_value(section, key, value, where)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _check_value(section: str, key: str, value: Any, where: str) -> None:
+    kind, rule = _SCHEMA[section][key]
+    dotted = f"{section}.{key}" if section else key
+    if kind == "str":
+        ok, numbers = isinstance(value, str), []
+    elif kind == "number":
+        ok, numbers = _is_number(value), [value]
+    elif kind == "numbers":
+        numbers = value if isinstance(value, list) else [value]
+        ok = len(numbers) > 0 and all(_is_number(v) for v in numbers)
+    else:  # point
+        numbers = value if isinstance(value, list) else []
+        ok = len(numbers) == 2 and all(_is_number(v) for v in numbers)
+    if not ok:
+        raise ScenarioError(f"{where}: {dotted} must be {_KIND_TEXT[kind]}, got {value!r}")
+    for v in numbers:
+        if not math.isfinite(v):
+            raise ScenarioError(f"{where}: {dotted} must be finite, got {v}")
+        if rule == "positive" and not v > 0:
+            raise ScenarioError(f"{where}: {dotted} must be > 0, got {v}")
+        if rule == "nonnegative" and not v >= 0:
+            raise ScenarioError(f"{where}: {dotted} must be >= 0, got {v}")
+
+
+def _check_choices(data: Mapping[str, Any], where: str) -> None:
+    for section, key, choices in (
+        ("joints", "model", JOINT_MODELS),
+        ("trajectory", "kind", TRAJECTORIES),
+        ("reference", "form", FORMS),
+        ("controller", "kind", CONTROLLERS),
+        ("simulation", "method", _METHODS),
+    ):
+        value = data.get(section, {}).get(key)
+        if value is not None and value not in choices:
+            raise ScenarioError(
+                f"{where}: {section}.{key} must be one of {', '.join(choices)}, got {value!r}"
+            )

@@ -1,0 +1,294 @@
+"""Closed-loop simulation: plant, reference model and controller integrated together.
+
+The integrated state is ``[x_plant (4n), x_m (2m), z (controller)]``: the plant of
+Eqs. (1)-(2), the reference model of Eq. (6) driven by the trajectory, and any internal
+state of an adaptive controller. The trajectory's breakpoints (corners of the square,
+the end of the lap) split the integration into smooth pieces, so the adaptive step
+never straddles a jump of the desired velocity.
+
+Torques and the controller's logged quantities are evaluated after integration at the
+output samples from the same functions the right-hand side uses.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, replace
+from types import MappingProxyType
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from flexarm.controllers.base import Controller, Observation
+from flexarm.errors import SimulationError
+from flexarm.ik import solve_ik
+from flexarm.plant import FlexibleJointArm
+from flexarm.reference import ReferenceModel
+from flexarm.trajectory import Trajectory
+
+#: Integrator and tolerances chosen by measurement (docs/simulation.md): on the nominal
+#: fuzzy run they keep the end-effector path within 1 mm of a rtol 1e-10 run.
+DEFAULT_METHOD = "RK45"
+DEFAULT_RTOL = 1e-4
+DEFAULT_ATOL = 1e-6
+DEFAULT_SAMPLE_RATE = 100.0  # Hz
+_BLOW_UP = 1e8  # any state entry beyond this magnitude counts as divergence
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """A simulated run, sampled at fixed times.
+
+    Attributes:
+        t: sample times [s], (N,).
+        q, dq: link positions [rad] and velocities [rad/s], (N, n).
+        qm, dqm: motor positions [rad] and velocities [rad/s], (N, n).
+        tau: motor torques [N·m], (N, n).
+        y: end-effector output y_p = [p, ṗ] of Eq. (5) [m, m/s], (N, 2m).
+        y_ref: reference-model output y_m [m, m/s], (N, 2m).
+        p_d, v_d: desired position [m] and velocity [m/s], (N, m).
+        z: controller internal state, (N, state_size).
+        logs: the controller's logged quantities by name, each (N,).
+        task_names: names of the task coordinates, e.g. ("x", "y").
+        controller: the controller's name.
+        wall_time_s: wall-clock time of the simulation (integration and sampling) [s].
+        rhs_evaluations: number of right-hand-side evaluations.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    qm: np.ndarray
+    dqm: np.ndarray
+    tau: np.ndarray
+    y: np.ndarray
+    y_ref: np.ndarray
+    p_d: np.ndarray
+    v_d: np.ndarray
+    z: np.ndarray
+    logs: Mapping[str, np.ndarray]
+    task_names: tuple[str, ...]
+    controller: str
+    wall_time_s: float
+    rhs_evaluations: int
+
+    @property
+    def position(self) -> np.ndarray:
+        """End-effector position [m], (N, m)."""
+        return self.y[:, : len(self.task_names)]
+
+
+def simulate(
+    plant: FlexibleJointArm,
+    controller: Controller,
+    trajectory: Trajectory | None = None,
+    duration: float | None = None,
+    q0: np.ndarray | None = None,
+    dq0: np.ndarray | None = None,
+    qm0: np.ndarray | None = None,
+    dqm0: np.ndarray | None = None,
+    reference: ReferenceModel | None = None,
+    rtol: float = DEFAULT_RTOL,
+    atol: float = DEFAULT_ATOL,
+    method: str = DEFAULT_METHOD,
+    sample_rate: float = DEFAULT_SAMPLE_RATE,
+) -> SimulationResult:
+    """Integrate the closed loop and sample it.
+
+    Args:
+        plant: the flexible-joint arm.
+        controller: the control law.
+        trajectory: the desired path; ``None`` holds the start point (a free response
+            under :class:`~flexarm.controllers.passive.PassiveController`).
+        duration: simulated time [s]; default the trajectory's duration (60 s without one).
+        q0: initial link positions [rad]; default on the trajectory's first point
+            (inverse kinematics, positive elbow branch, see :mod:`flexarm.ik`).
+        dq0: initial link velocities [rad/s]; default 0 (at rest).
+        qm0: initial motor positions [rad]; default q0 (unloaded springs).
+        dqm0: initial motor velocities [rad/s]; default 0.
+        reference: the reference model of Eqs. (6)-(9); default the note's
+            (ω_n = 10 rad/s, ζ = 0.9, standard form).
+        rtol: relative tolerance of the integrator (> 0).
+        atol: absolute tolerance of the integrator (> 0).
+        method: a :func:`scipy.integrate.solve_ivp` method.
+        sample_rate: output samples per second [Hz].
+
+    Raises:
+        SimulationError: bad tolerances or duration, an integrator failure, or divergence
+            (NaN or blow-up); the message gives the time and the state.
+        TrajectoryError: the start point is not reachable.
+        ControllerError: the controller does not fit the plant.
+    """
+    n, m = plant.n, plant.arm.task.dim
+    reference = ReferenceModel() if reference is None else reference
+    if duration is None:
+        duration = trajectory.duration if trajectory is not None else 60.0
+    _check_settings(duration, rtol, atol, sample_rate)
+    if trajectory is not None and trajectory.dim != m:
+        raise SimulationError(
+            f"the trajectory has {trajectory.dim} coordinates but the arm's task has {m} "
+            f"({', '.join(plant.arm.task.names)})"
+        )
+    q_start = _initial(q0, n, "q0")
+    if q_start is None:
+        if trajectory is None:
+            q_start = np.zeros(n)
+        else:
+            q_start = solve_ik(plant.arm, trajectory(0.0)[0])
+    desired = trajectory if trajectory is not None else _Hold(plant.arm.forward_kinematics(q_start))
+    x0_plant = np.concatenate(
+        [
+            q_start,
+            _or_zeros(_initial(dq0, n, "dq0"), n),
+            q_start.copy() if qm0 is None else _initial(qm0, n, "qm0"),
+            _or_zeros(_initial(dqm0, n, "dqm0"), n),
+        ]
+    )
+    controller = controller.bind(plant, trajectory)
+    A, B = reference.matrices(m)
+    closed_loop = _ClosedLoop(plant, controller, desired, A, B)
+    obs0 = closed_loop.observe(0.0, x0_plant, reference.initial_state(desired(0.0)[0]))
+    x0 = np.concatenate([x0_plant, obs0.y_ref, controller.initial_state(obs0)])
+
+    samples = np.linspace(0.0, duration, int(round(duration * sample_rate)) + 1)
+    cuts = [0.0] + [b for b in desired.breakpoints if 0.0 < b < duration] + [duration]
+    pieces_t, pieces_x = [], []
+    start = time.perf_counter()
+    x = x0
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        last = b == duration
+        inside = samples[(samples >= a) & ((samples <= b) if last else (samples < b))]
+        t_eval = inside if last else np.append(inside, b)
+        sol = solve_ivp(
+            closed_loop.rhs, (a, b), x, method=method, rtol=rtol, atol=atol, t_eval=t_eval
+        )
+        if sol.status != 0:
+            raise SimulationError(
+                _failure(f"the integrator failed ({sol.message})", sol.t[-1], sol.y[:, -1], plant)
+            )
+        keep = inside.size
+        pieces_t.append(sol.t[:keep])
+        pieces_x.append(sol.y[:, :keep].T)
+        x = sol.y[:, -1]
+    result = _sample(closed_loop, np.concatenate(pieces_t), np.concatenate(pieces_x))
+    return replace(result, wall_time_s=time.perf_counter() - start)
+
+
+class _ClosedLoop:
+    """The right-hand side of the closed loop; counts its evaluations."""
+
+    def __init__(
+        self,
+        plant: FlexibleJointArm,
+        controller: Controller,
+        desired: Trajectory,
+        A: np.ndarray,
+        B: np.ndarray,
+    ) -> None:
+        self.plant, self.controller, self.desired = plant, controller, desired
+        self.A, self.B = A, B
+        self.n_plant = plant.state_size
+        self.n_ref = A.shape[0]
+        self.evaluations = 0
+
+    def observe(self, t: float, x_plant: np.ndarray, x_ref: np.ndarray) -> Observation:
+        q, dq, qm, dqm = self.plant.split(x_plant)
+        p_d, v_d = self.desired(t)
+        return Observation(
+            t=t, q=q, dq=dq, qm=qm, dqm=dqm, arm=self.plant.arm.terms(q, dq),
+            y_ref=x_ref, p_d=p_d, v_d=v_d,
+        )
+
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        a, b = self.n_plant, self.n_plant + self.n_ref
+        return x[:a], x[a:b], x[b:]
+
+    def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
+        self.evaluations += 1
+        if not np.all(np.abs(x) < _BLOW_UP):
+            raise SimulationError(_failure("the run diverged", t, x, self.plant))
+        x_plant, x_ref, z = self.split(x)
+        obs = self.observe(t, x_plant, x_ref)
+        tau = self.controller.torque(obs, z)
+        dx_ref = self.A @ x_ref + self.B @ np.concatenate([obs.p_d, obs.v_d])
+        dx_plant = self.plant.derivative(x_plant, tau, obs.arm)
+        return np.concatenate([dx_plant, dx_ref, self.controller.state_derivative(obs, z)])
+
+
+class _Hold:
+    """A trajectory that stays at one point (used when none is given)."""
+
+    def __init__(self, point: np.ndarray) -> None:
+        self.point = point
+        self.dim = point.size
+        self.duration = 0.0
+        self.breakpoints: tuple[float, ...] = ()
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        return self.point, np.zeros_like(self.point)
+
+    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        shape = (np.size(t), self.dim)
+        return np.broadcast_to(self.point, shape).copy(), np.zeros(shape)
+
+    def path_distance(self, p: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(np.atleast_2d(p) - self.point, axis=1)
+
+
+def _sample(loop: _ClosedLoop, t: np.ndarray, X: np.ndarray) -> SimulationResult:
+    plant, controller = loop.plant, loop.controller
+    names = controller.log_names(plant)
+    N = t.size
+    tau = np.empty((N, plant.n))
+    y = np.empty((N, 2 * plant.arm.task.dim))
+    logs = np.empty((N, len(names)))
+    for i in range(N):
+        x_plant, x_ref, z = loop.split(X[i])
+        obs = loop.observe(float(t[i]), x_plant, x_ref)
+        tau[i], logs[i] = controller.torque_and_log(obs, z)
+        y[i] = obs.y
+    x_plant, x_ref, z = (X[:, : loop.n_plant], X[:, loop.n_plant : loop.n_plant + loop.n_ref],
+                         X[:, loop.n_plant + loop.n_ref :])
+    q, dq, qm, dqm = plant.split(x_plant)
+    p_d, v_d = loop.desired.sample(t)
+    return SimulationResult(
+        t=t, q=q.copy(), dq=dq.copy(), qm=qm.copy(), dqm=dqm.copy(), tau=tau, y=y,
+        y_ref=x_ref.copy(), p_d=p_d, v_d=v_d, z=z.copy(),
+        logs=MappingProxyType({name: logs[:, j].copy() for j, name in enumerate(names)}),
+        task_names=plant.arm.task.names, controller=controller.name,
+        wall_time_s=0.0, rhs_evaluations=loop.evaluations,
+    )
+
+
+def _check_settings(duration: float, rtol: float, atol: float, sample_rate: float) -> None:
+    for name, value, unit in (
+        ("duration", duration, " s"),
+        ("rtol", rtol, ""),
+        ("atol", atol, ""),
+        ("sample_rate", sample_rate, " Hz"),
+    ):
+        if not (np.isfinite(value) and value > 0):
+            raise SimulationError(f"{name} must be > 0{unit}, got {value}")
+
+
+def _initial(value: np.ndarray | None, n: int, name: str) -> np.ndarray | None:
+    if value is None:
+        return None
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise SimulationError(f"{name} must be {n} finite numbers, got {np.ravel(arr).tolist()}")
+    return arr.copy()
+
+
+def _or_zeros(value: np.ndarray | None, n: int) -> np.ndarray:
+    return np.zeros(n) if value is None else value
+
+
+def _failure(what: str, t: float, x: np.ndarray, plant: FlexibleJointArm) -> str:
+    q, dq, qm, dqm = plant.split(x[: plant.state_size])
+    fmt: Callable[[np.ndarray], str] = lambda v: np.array2string(v, precision=4)  # noqa: E731
+    return (
+        f"{what} at t = {t:.6g} s: q = {fmt(q)} rad, dq = {fmt(dq)} rad/s, "
+        f"qm = {fmt(qm)} rad, dqm = {fmt(dqm)} rad/s"
+    )
