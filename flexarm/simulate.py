@@ -195,9 +195,10 @@ class _ClosedLoop:
     def observe(self, t: float, x_plant: np.ndarray, x_ref: np.ndarray) -> Observation:
         q, dq, qm, dqm = self.plant.split(x_plant)
         p_d, v_d = self.desired(t)
+        dx_ref = self.A @ x_ref + self.B @ np.concatenate([p_d, v_d])
         return Observation(
             t=t, q=q, dq=dq, qm=qm, dqm=dqm, arm=self.plant.arm.terms(q, dq),
-            y_ref=x_ref, p_d=p_d, v_d=v_d,
+            y_ref=x_ref, dy_ref=dx_ref, p_d=p_d, v_d=v_d,
         )
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -211,9 +212,8 @@ class _ClosedLoop:
         x_plant, x_ref, z = self.split(x)
         obs = self.observe(t, x_plant, x_ref)
         tau = self.controller.torque(obs, z)
-        dx_ref = self.A @ x_ref + self.B @ np.concatenate([obs.p_d, obs.v_d])
         dx_plant = self.plant.derivative(x_plant, tau, obs.arm)
-        return np.concatenate([dx_plant, dx_ref, self.controller.state_derivative(obs, z)])
+        return np.concatenate([dx_plant, obs.dy_ref, self.controller.state_derivative(obs, z)])
 
 
 class _Hold:

@@ -31,6 +31,7 @@ class Observation:
         qm, dqm: motor positions [rad] and velocities [rad/s], (n,).
         arm: link-side terms at (q, q̇): M, C q̇, J, end-effector position and velocity.
         y_ref: reference-model output y_m = [p_m, v_m] of Eq. (7) [m, m/s], (2m,).
+        dy_ref: its time derivative ẏ_m = A_m x_m + B_m u_m [m/s, m/s²], (2m,).
         p_d, v_d: desired task position [m] and velocity [m/s] (the input u_m), (m,).
     """
 
@@ -41,6 +42,7 @@ class Observation:
     dqm: np.ndarray
     arm: ArmTerms
     y_ref: np.ndarray
+    dy_ref: np.ndarray
     p_d: np.ndarray
     v_d: np.ndarray
 
