@@ -1,0 +1,145 @@
+"""The command line and the scenario files: outputs, schema, every error path."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from flexarm.cli import main
+from flexarm.errors import ScenarioError
+from flexarm.scenario import Scenario, builtin_names, load_scenario
+
+EXPECTED_COLUMNS = (
+    ["t", "q1", "q2", "dq1", "dq2", "qm1", "qm2", "dqm1", "dqm2", "tau1", "tau2",
+     "x", "y", "vx", "vy", "x_ref", "y_ref", "vx_ref", "vy_ref", "x_d", "y_d",
+     "lambda1", "lambda2", "lambda3", "lambda4", "Kp1", "Kp2", "Kd1", "Kd2"]
+)
+
+
+def test_simulate_writes_metrics_timeseries_and_figure(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["simulate", "--controller", "fuzzy", "--plant", "soft", "--duration", "16",
+                 "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    for key in ("overshoot_m", "overshoot_per_corner_m", "rms_path_error_m", "max_path_error_m",
+                "max_abs_torque_Nm", "wall_time_s", "rhs_evaluations", "Kp_min", "Kp_max",
+                "Kd_min", "Kd_max"):
+        assert key in metrics
+    assert len(metrics["overshoot_per_corner_m"]) == 1  # one corner (15 s) in 16 s
+    with open(out / "timeseries.csv") as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == EXPECTED_COLUMNS
+    assert len(rows) == 1 + 1601
+    assert float(rows[-1][0]) == 16.0
+    assert (out / "tracking.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "fuzzy controller, soft plant" in capsys.readouterr().out
+    assert not list(out.glob(".*tmp"))  # nothing half-written left behind
+
+
+def test_passive_run_has_no_gains(tmp_path):
+    out = tmp_path / "p"
+    assert main(["simulate", "--controller", "passive", "--duration", "1", "--out", str(out)]) == 0
+    header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
+    assert header == EXPECTED_COLUMNS[:21]
+    assert "Kp_min" not in json.loads((out / "metrics.json").read_text())
+
+
+def test_fuzzy_export_is_the_definition_the_controller_runs(tmp_path):
+    from flexarm.fuzzy import load_fuzzy_export, note_gain_schedule
+
+    assert main(["fuzzy-export", "--out", str(tmp_path)]) == 0
+    data = json.loads((tmp_path / "fuzzy.json").read_text())
+    assert sorted(k for k in data if k.startswith("lambda")) == [
+        "lambda1", "lambda2", "lambda3", "lambda4"]
+    assert len(data["lambda1"]["rules"]) == 81 and len(data["lambda3"]["rules"]) == 9
+    assert data["lambda1"]["output_gain"] == 100 and data["lambda3"]["output_gain"] == 270
+    assert data["lambda1"]["input_gains"] == [1.5, 0.1]
+    assert (tmp_path / "surface.csv").read_text().startswith("u_pos,u_vel,lambda")
+    assert (tmp_path / "curve.csv").read_text().startswith("u_vel,lambda")
+    loaded, note = load_fuzzy_export(tmp_path / "fuzzy.json"), note_gain_schedule()
+    e = np.array([0.1, -0.3]), np.array([2.0, -0.5])
+    np.testing.assert_array_equal(loaded.lambdas(*e)[0], note.lambdas(*e)[0])
+    np.testing.assert_array_equal(loaded.lambdas(*e)[1], note.lambdas(*e)[1])
+
+
+def test_scenario_may_use_an_exported_fuzzy_system(tmp_path):
+    assert main(["fuzzy-export", "--out", str(tmp_path)]) == 0
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('[controller]\nkind = "fuzzy"\nfuzzy = "fuzzy.json"\n'
+                        "[simulation]\nduration = 2.0\n")
+    assert main(["simulate", "--scenario", str(scenario), "--out", str(tmp_path / "o")]) == 0
+
+
+def test_builtin_scenarios_are_the_notes_plants():
+    assert {"nominal", "soft"} <= set(builtin_names())
+    assert load_scenario("nominal").build_plant().joints.stiffness.tolist() == [500.0, 500.0]
+    assert load_scenario("soft").build_plant().joints.stiffness.tolist() == [200.0, 200.0]
+
+
+BAD_SCENARIOS = [
+    ("[joints]\nstiffness = -5.0\n", "joints.stiffness must be > 0, got -5"),
+    ("[joints]\nstiffness = nan\n", "joints.stiffness must be finite"),
+    ("[joints]\nstiffnes = 5.0\n", "unknown key joints.stiffnes; allowed: model, stiffness"),
+    ("[joints]\nmodel = \"rubber\"\n", "joints.model must be one of linear"),
+    ("[joints]\nstiffness = [500.0, 500.0, 500.0]\n", "expected a scalar or 2 values, got 3"),
+    ("[joints]\nmotor_inertia = \"heavy\"\n", "joints.motor_inertia must be a number or a list"),
+    ("[arm]\nurdf = \"missing.urdf\"\n", "URDF file not found"),
+    ("[trajectory]\nkind = \"circle\"\n", "trajectory.radius is required for a circle"),
+    ("[trajectory]\ncenter = [1.0]\n", r"trajectory.center must be \[x, y\] in m"),
+    ("[trajectory]\nduration = 0\n", "trajectory.duration must be > 0"),
+    ("[reference]\nform = \"book\"\n", "reference.form must be one of standard, printed"),
+    ("[controller]\nkind = \"lqr\"\n", "controller.kind must be one of fuzzy, passive"),
+    ("[controller]\nfast_gain = -1.0\n", "controller.fast_gain must be >= 0"),
+    ("[simulation]\nrtol = 0.0\n", "simulation.rtol must be > 0"),
+    ("[simulation]\nmethod = \"Euler\"\n", "simulation.method must be one of"),
+    ("[simulation]\nduration = true\n", "simulation.duration must be a number"),
+    ("colour = \"red\"\n", "unknown key 'colour'"),
+    ("joints = 5\n", r"\[joints\] must be a table"),
+    ("[joints\n", "invalid TOML"),
+]
+
+
+@pytest.mark.parametrize(("text", "message"), BAD_SCENARIOS)
+def test_bad_scenario_files(tmp_path, capsys, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    code = main(["simulate", "--scenario", str(path), "--duration", "0.1", "--out",
+                 str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.startswith("error: ")
+    assert len(err.strip().splitlines()) == 1
+    assert re.search(message, err), err
+    assert not (tmp_path / "o").exists()
+
+
+def test_missing_scenario_file(capsys, tmp_path):
+    assert main(["simulate", "--scenario", str(tmp_path / "x.toml"), "--out", str(tmp_path)]) == 2
+    assert "no scenario file" in capsys.readouterr().err
+
+
+def test_negative_tolerance_is_a_usage_error(tmp_path, capsys):
+    assert main(["simulate", "--rtol", "-1", "--out", str(tmp_path)]) == 2
+    assert "simulation.rtol must be > 0" in capsys.readouterr().err
+
+
+def test_scenario_mapping_validation():
+    with pytest.raises(ScenarioError, match="unknown key reference.omega"):
+        Scenario({"reference": {"omega": 3.0}})
+
+
+def test_console_script_runs_without_traceback(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[joints]\nstiffness = -1.0\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "flexarm.cli", "simulate", "--scenario", str(bad), "--out",
+         str(tmp_path / "o")], capture_output=True, text=True, check=False,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("error:") and "Traceback" not in proc.stderr

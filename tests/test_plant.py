@@ -1,0 +1,94 @@
+"""The flexible-joint plant, Eqs. (1)-(2): energy, the rigid limit, parameter checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from flexarm import FlexibleJointArm, LinearJoints, PassiveController, simulate
+from flexarm.errors import JointModelError
+
+
+def test_unforced_undamped_plant_conserves_energy(nominal):
+    q0 = np.array([0.3, -0.8])
+    result = simulate(
+        nominal, PassiveController(), None, duration=5.0, q0=q0, dq0=np.array([0.4, -0.3]),
+        qm0=q0 + np.array([0.05, -0.02]), dqm0=np.array([-0.2, 0.6]), rtol=1e-10, atol=1e-12,
+    )
+    states = np.hstack([result.q, result.dq, result.qm, result.dqm])
+    energy = np.array([nominal.energy(x) for x in states])
+    # the integrator's local error at rtol 1e-10 accumulates to ~1e-9 relative drift
+    assert np.ptp(energy) / energy[0] < 1e-7
+    assert np.all(result.tau == 0.0)
+
+
+def test_springs_exchange_energy_between_motor_and_link(nominal):
+    q0 = np.zeros(2)
+    result = simulate(nominal, PassiveController(), None, duration=1.0, q0=q0, qm0=q0 + 0.1,
+                      rtol=1e-9, atol=1e-11)
+    assert np.max(np.abs(result.dq)) > 0.01  # the loaded springs set the links moving
+    assert np.max(np.abs(result.dqm)) > 0.1
+
+
+def test_derivative_is_eqs_1_and_2(nominal, rng):
+    arm = nominal.arm
+    for _ in range(10):
+        x = rng.normal(size=8)
+        tau = rng.normal(size=2) * 10
+        q, dq, qm, dqm = x[:2], x[2:4], x[4:6], x[6:]
+        M, C = arm.mass_matrix(q), arm.coriolis_matrix(q, dq)
+        ddq = np.linalg.solve(M, 500.0 * (qm - q) - C @ dq)
+        ddqm = tau - 500.0 * (qm - q)
+        np.testing.assert_allclose(nominal.derivative(x, tau), np.concatenate([dq, ddq, dqm, ddqm]),
+                                   atol=1e-10)
+
+
+def rigid_response(arm, jm, tau, q0, duration):
+    """The rigid arm with the motor inertia on the link: (M + J_m) q̈ + C q̇ = τ."""
+
+    def rhs(t, x):
+        q, dq = x[:2], x[2:]
+        acc = np.linalg.solve(arm.mass_matrix(q) + np.diag(jm), tau - arm.nonlinear_effects(q, dq))
+        return np.concatenate([dq, acc])
+
+    sol = solve_ivp(rhs, (0, duration), np.concatenate([q0, np.zeros(2)]), rtol=1e-10, atol=1e-12,
+                    dense_output=True)
+    return sol.sol
+
+
+class ConstantTorque(PassiveController):
+    def torque(self, obs, z):
+        return np.array([20.0, -5.0])
+
+
+def test_very_stiff_springs_recover_the_rigid_arm(arm):
+    q0 = np.array([0.2, 0.9])
+    rigid = rigid_response(arm, np.ones(2), np.array([20.0, -5.0]), q0, 2.0)
+    errors = []
+    for k in (1e4, 1e6):
+        plant = FlexibleJointArm(arm, LinearJoints(k, 1.0))
+        result = simulate(plant, ConstantTorque(), None, duration=2.0, q0=q0, rtol=1e-10,
+                          atol=1e-12, method="DOP853", sample_rate=20)
+        errors.append(np.max(np.abs(result.q - rigid(result.t)[:2].T)))
+    # the deflection needed to carry the torque is τ/k, so the error shrinks like 1/k
+    assert errors[1] < 1e-4
+    assert errors[1] < errors[0] / 30
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"stiffness": -5.0}, r"joint 1: stiffness must be > 0 N·m/rad, got -5"),
+        ({"stiffness": [500.0, 0.0]}, r"joint 2: stiffness must be > 0"),
+        ({"motor_inertia": float("nan")}, r"joint 1: motor_inertia must be > 0 kg·m², got nan"),
+    ],
+)
+def test_bad_joint_parameters(kwargs, message):
+    with pytest.raises(JointModelError, match=message):
+        LinearJoints(**kwargs)
+
+
+def test_per_joint_length_must_match(arm):
+    with pytest.raises(JointModelError, match="stiffness: expected a scalar or 2 values, got 3"):
+        FlexibleJointArm(arm, LinearJoints([1.0, 2.0, 3.0]))

@@ -1,0 +1,104 @@
+"""The closed-loop simulator: the note's nominal run, accuracy, start, failure reports."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flexarm import FuzzyAdaptiveController, PassiveController, ReferenceModel, simulate, square
+from flexarm.errors import SimulationError, TrajectoryError
+from flexarm.ik import solve_ik
+from flexarm.metrics import evaluate
+
+
+@pytest.fixture(scope="module")
+def nominal_run(nominal):
+    return simulate(nominal, FuzzyAdaptiveController(), square())
+
+
+def test_default_start_is_at_rest_on_the_first_corner(nominal, nominal_run):
+    np.testing.assert_allclose(nominal_run.position[0], [6.3, -6.3], atol=1e-9)
+    np.testing.assert_array_equal(nominal_run.dq[0], 0.0)
+    np.testing.assert_array_equal(nominal_run.qm[0], nominal_run.q[0])
+    assert nominal_run.q[0, 1] > 0  # positive elbow branch
+    np.testing.assert_array_equal(nominal_run.y_ref[0], [6.3, -6.3, 0.0, 0.0])
+
+
+def test_nominal_fuzzy_run_tracks_the_square(nominal_run):
+    r = nominal_run
+    assert r.t[0] == 0.0 and r.t[-1] == 60.0 and r.t.size == 6001
+    metrics = evaluate(r, square())
+    assert len(metrics.overshoot_per_corner_m) == 3
+    # the end effector stays near the square (the note's Fig. 7): well under a metre off
+    assert metrics.max_path_error_m < 1.0
+    assert metrics.rms_path_error_m < 0.2
+    # λ are logged, and K_p, K_d are λ h with h = 100 and 270
+    np.testing.assert_allclose(r.logs["Kp1"], 100 * r.logs["lambda1"])
+    np.testing.assert_allclose(r.logs["Kd2"], 270 * r.logs["lambda4"])
+    # at rest on the trajectory the error is zero, so λ starts at the calibrated λ(0)
+    assert r.logs["lambda1"][0] == pytest.approx(0.0519, abs=5e-5)
+    assert r.logs["lambda3"][0] == pytest.approx(0.0210, abs=5e-5)
+
+
+def test_logged_torque_reproduces_eq_11(nominal, nominal_run):
+    r, i = nominal_run, 1500
+    J = nominal.arm.jacobian(r.q[i])
+    e = r.y_ref[i] - r.y[i]
+    kp = np.array([r.logs["Kp1"][i], r.logs["Kp2"][i]])
+    kd = np.array([r.logs["Kd1"][i], r.logs["Kd2"][i]])
+    tau = J.T @ (kp * e[:2] + kd * e[2:]) + 35.0 * (r.dq[i] - r.dqm[i])
+    np.testing.assert_allclose(r.tau[i], tau, atol=1e-10)
+
+
+def test_default_tolerances_are_within_1_mm_of_a_tight_run(nominal, nominal_run):
+    tight = simulate(nominal, FuzzyAdaptiveController(), square(), rtol=1e-9, atol=1e-11,
+                     method="DOP853")
+    gap = np.max(np.linalg.norm(nominal_run.position - tight.position, axis=1))
+    assert gap < 1e-3
+    assert nominal_run.rhs_evaluations < tight.rhs_evaluations / 5
+
+
+def test_both_reference_forms_run(nominal):
+    r = simulate(nominal, FuzzyAdaptiveController(), square(), duration=20.0,
+                 reference=ReferenceModel(form="printed"))
+    # the printed model's position states integrate the desired velocity: p_m = p_d, up to
+    # the integrator's error at the default rtol 1e-4 on 6 m coordinates (< 1 mm)
+    np.testing.assert_allclose(r.y_ref[:, :2], r.p_d, atol=1e-3)
+    # and v_m decays towards zero: it settles at ω_n/(2ζ) (p_d − p_m) ≈ 5.6 × that error
+    assert np.max(np.abs(r.y_ref[-500:, 2:])) < 6e-3
+
+
+class Exploding(PassiveController):
+    def torque(self, obs, z):
+        return 1e9 * np.exp(obs.t * 50) * np.ones(2)
+
+
+def test_divergence_reports_time_and_state(nominal):
+    with pytest.raises(SimulationError, match=r"diverged at t = .* s: q = \[.*\] rad"):
+        simulate(nominal, Exploding(), square(), duration=2.0)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"duration": 0.0}, "duration must be > 0 s, got 0"),
+        ({"rtol": -1e-6}, "rtol must be > 0"),
+        ({"atol": float("nan")}, "atol must be > 0"),
+        ({"q0": [0.0, 1.0, 2.0]}, r"q0 must be 2 finite numbers, got \[0.0, 1.0, 2.0\]"),
+        ({"dqm0": [0.0, float("inf")]}, "dqm0 must be 2 finite numbers"),
+    ],
+)
+def test_bad_simulation_settings(nominal, kwargs, message):
+    with pytest.raises(SimulationError, match=message):
+        simulate(nominal, PassiveController(), square(), **kwargs)
+
+
+def test_unreachable_start_is_named(nominal):
+    with pytest.raises(TrajectoryError, match=r"point \[9.5, -9.5\] m is not reachable"):
+        simulate(nominal, PassiveController(), square(side=19.0))
+
+
+def test_ik_solves_the_positive_elbow_branch(arm):
+    q = solve_ik(arm, np.array([6.3, -6.3]))
+    np.testing.assert_allclose(arm.forward_kinematics(q), [6.3, -6.3], atol=1e-12)
+    assert q[1] == pytest.approx(np.arccos((6.3**2 * 2 - 2 * 4.5**2) / (2 * 4.5**2)), abs=1e-9)

@@ -1,0 +1,75 @@
+"""The note's square and the other trajectories."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flexarm import Circle, Polyline, square
+from flexarm.errors import TrajectoryError
+
+
+def test_note_square_geometry():
+    sq = square()
+    assert sq.duration == 60.0
+    np.testing.assert_allclose(sq(0.0)[0], [6.3, -6.3])  # lower-right corner
+    np.testing.assert_allclose(sq(15.0)[0], [6.3, 6.3])  # counter-clockwise: up first
+    np.testing.assert_allclose(sq(30.0)[0], [-6.3, 6.3])
+    np.testing.assert_allclose(sq(45.0)[0], [-6.3, -6.3])
+    np.testing.assert_allclose(sq(60.0)[0], [6.3, -6.3])
+    np.testing.assert_allclose(sq.breakpoints, [15.0, 30.0, 45.0, 60.0])
+    # 8.91 m from the base, inside the 9 m reach
+    assert np.linalg.norm(sq(0.0)[0]) == pytest.approx(8.909545, abs=1e-6)
+
+
+def test_constant_speed_and_rest_after_the_lap():
+    sq = square()
+    t = np.linspace(0, 59.99, 1000)
+    _, v = sq.sample(t)
+    np.testing.assert_allclose(np.linalg.norm(v, axis=1), 12.6 / 15)
+    np.testing.assert_array_equal(sq(75.0)[1], [0.0, 0.0])
+    np.testing.assert_allclose(sq(75.0)[0], [6.3, -6.3])
+
+
+def test_velocity_is_derivative_of_position():
+    sq = square(side=2.0, center=(1.0, -0.5), duration=8.0)
+    t = np.linspace(0.01, 7.99, 500)
+    p, v = sq.sample(t)
+    dt = 1e-6
+    fd = (sq.sample(t + dt)[0] - sq.sample(t - dt)[0]) / (2 * dt)
+    away = np.min(np.abs(t[:, None] - np.array(sq.breakpoints)[None]), axis=1) > 1e-3
+    np.testing.assert_allclose(v[away], fd[away], atol=1e-6)
+    np.testing.assert_allclose(sq(0.0)[0], [2.0, -1.5])
+
+
+def test_path_distance():
+    sq = square()
+    pts = np.array([[6.3, 0.0], [7.3, 0.0], [0.0, 0.0], [7.3, 7.3]])
+    np.testing.assert_allclose(sq.path_distance(pts), [0.0, 1.0, 6.3, np.hypot(1.0, 1.0)])
+
+
+def test_circle():
+    c = Circle(radius=2.0, center=(1.0, 1.0), duration=10.0)
+    t = np.linspace(0, 9.9, 100)
+    p, v = c.sample(t)
+    np.testing.assert_allclose(np.linalg.norm(p - [1.0, 1.0], axis=1), 2.0)
+    np.testing.assert_allclose(np.linalg.norm(v, axis=1), 2 * np.pi * 2.0 / 10.0)
+    np.testing.assert_allclose(c.path_distance(np.array([[1.0, 1.0]])), [2.0])
+
+
+@pytest.mark.parametrize(
+    ("build", "message"),
+    [
+        (lambda: square(side=0.0), "square side must be > 0 m, got 0"),
+        (lambda: square(duration=0.0), "duration must be > 0 s, got 0"),
+        (lambda: square(center=(1.0, 2.0, 3.0)), "square center must be"),
+        (lambda: Polyline(np.array([[0.0, 0.0], [0.0, 0.0]]), 1.0), "points 0 and 1 coincide"),
+        (lambda: Polyline(np.array([[0.0, 0.0]]), 1.0), r"points must have shape"),
+        (lambda: Polyline(np.array([[0.0, np.nan], [1.0, 1.0]]), 1.0), "points must be finite"),
+        (lambda: Circle(radius=-1.0), "circle radius must be > 0 m"),
+        (lambda: Circle(radius=1.0, duration=float("inf")), "duration must be > 0 s"),
+    ],
+)
+def test_bad_trajectories(build, message):
+    with pytest.raises(TrajectoryError, match=message):
+        build()
