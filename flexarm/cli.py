@@ -1,6 +1,7 @@
 """The ``flexarm`` command line.
 
 ``flexarm simulate``      one run: ``metrics.json``, ``timeseries.csv``, ``tracking.png``
+``flexarm reproduce``     the note's Section V: 3 controllers x 3 plants, Figs. 2-18, report.md
 ``flexarm fuzzy-export``  the note's fuzzy system as data, with its adaptation surface and curve
 
 Errors print one line, ``error: ...``, on stderr and exit with 2 for bad input and 1 for
@@ -59,6 +60,13 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", type=Path, required=True, help="output folder")
     sim.set_defaults(run=_simulate)
 
+    rep = sub.add_parser("reproduce", help="the note's 3 controllers x 3 plants, figures, report")
+    rep.add_argument("--out", type=Path, required=True, help="output folder")
+    rep.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    rep.add_argument("--no-sensitivity", action="store_true",
+                     help="skip the sensitivity study of the unprinted details")
+    rep.set_defaults(run=_reproduce)
+
     fz = sub.add_parser("fuzzy-export", help="write the note's fuzzy system and its surfaces")
     fz.add_argument("--out", type=Path, required=True, help="output folder")
     fz.set_defaults(run=_fuzzy_export)
@@ -75,7 +83,9 @@ def _simulate(args: argparse.Namespace) -> None:
     scenario = load_scenario(source)
     if args.controller is not None:
         scenario = scenario.with_controller(args.controller)
-    scenario = scenario.with_simulation(duration=args.duration, rtol=args.rtol, atol=args.atol)
+    scenario = scenario.with_values(
+        "simulation", duration=args.duration, rtol=args.rtol, atol=args.atol
+    )
     plant = scenario.build_plant()
     trajectory = scenario.build_trajectory()
     controller = scenario.build_controller()
@@ -94,6 +104,20 @@ def _simulate(args: argparse.Namespace) -> None:
         f"{title}: overshoot {overshoot}, RMS path error {metrics.rms_path_error_m:.4f} m, "
         f"{result.rhs_evaluations} evaluations in {result.wall_time_s:.2f} s -> {out}"
     )
+
+
+def _reproduce(args: argparse.Namespace) -> None:
+    from tqdm import tqdm
+
+    from flexarm.reproduce import reproduce
+
+    def progress(items, total, desc):  # type: ignore[no-untyped-def]
+        return tqdm(items, total=total, desc=desc, unit="run", file=sys.stderr)
+
+    claims = reproduce(args.out, overwrite=args.overwrite, sensitivity=not args.no_sensitivity,
+                       progress=progress)
+    agree = sum(c.agrees for c in claims)
+    print(f"{agree} of {len(claims)} claims of the note agree -> {args.out / 'report.md'}")
 
 
 def _fuzzy_export(args: argparse.Namespace) -> None:

@@ -1,67 +1,184 @@
-"""Figures in the style of the note's Figs. 7-18: path, gains and torques of a run.
+"""Figures in the style of the note: membership sets (Figs. 2-4), the adaptation surface and
+curve (Figs. 5-6), paths (Figs. 7, 10, 13, 16-18), gains (Figs. 8, 11, 14) and torques
+(Figs. 9, 12, 15).
 
-matplotlib is imported here only (with the non-interactive Agg backend), so the rest of
-the library works without a display.
+matplotlib is imported here only, with the non-interactive Agg backend, so the rest of the
+library works without it and without a display. Every figure is written atomically.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
+import numpy as np
+
+from flexarm.errors import ExportError
 from flexarm.results import atomic_path
 from flexarm.simulate import SimulationResult
 
+_DPI = 110
 
-def _pyplot():  # type: ignore[no-untyped-def]
-    import matplotlib
 
+def _pyplot() -> Any:
+    try:
+        import matplotlib
+    except ImportError as exc:  # pragma: no cover - matplotlib is a core dependency
+        raise ExportError("figures need matplotlib: pip install matplotlib") from exc
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt
 
 
-def plot_tracking(result: SimulationResult, path: Path, title: str) -> None:
-    """Path, gains and torques of a run side by side (the note's Figs. 7-15).
-
-    The end-effector path against the desired path (Figs. 7, 10, 13), the gain history
-    (Figs. 8, 11, 14) and the motor torques (Figs. 9, 12, 15).
-    """
+def _save(fig: Any, path: Path) -> None:
     plt = _pyplot()
-    gains = [k for k in result.logs if k[:2] in ("Kp", "Kd") and k[2:].isdigit()]
-    ncols = 3 if gains else 2
-    fig, axes = plt.subplots(1, ncols, figsize=(5.2 * ncols, 4.8), constrained_layout=True)
-    ax = axes[0]
-    ax.plot(result.p_d[:, 0], result.p_d[:, 1], "k--", lw=1.0, label="desired")
-    ax.plot(result.position[:, 0], result.position[:, 1], "C0", lw=1.2, label="end effector")
-    ax.plot(*result.position[0, :2], "o", color="C1", label="start")
-    ax.set_xlabel(f"{result.task_names[0]} [m]")
-    ax.set_ylabel(f"{result.task_names[1]} [m]")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=_DPI, format="png")
+    plt.close(fig)
+
+
+def _gain_names(result: SimulationResult) -> list[str]:
+    return [k for k in result.logs if k[:2] in ("Kp", "Kd") and k[2:].isdigit()]
+
+
+def draw_path(
+    ax: Any, runs: Sequence[tuple[str, SimulationResult]], zoom_corner: np.ndarray | None = None
+) -> None:
+    """Desired path and each run's end-effector path; optionally a zoomed inset at a corner."""
+    first = runs[0][1]
+    ax.plot(first.p_d[:, 0], first.p_d[:, 1], "k--", lw=1.0, label="desired")
+    for i, (label, r) in enumerate(runs):
+        ax.plot(r.position[:, 0], r.position[:, 1], color=f"C{i}", lw=1.2, label=label)
+    ax.set_xlabel(f"{first.task_names[0]} [m]")
+    ax.set_ylabel(f"{first.task_names[1]} [m]")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(loc="center")
-    ax.set_title("trajectory")
-    if gains:
-        ax = axes[1]
-        for k in gains:
-            ax.plot(result.t, result.logs[k], lw=1.0, label=_gain_label(k))
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel("gain [N/m, N·s/m]")
-        ax.legend()
-        ax.set_title("control gains")
-    ax = axes[-1]
+    ax.legend(loc="center", fontsize=8)
+    if zoom_corner is not None:
+        inset = ax.inset_axes([0.58, 0.58, 0.38, 0.38])
+        inset.plot(first.p_d[:, 0], first.p_d[:, 1], "k--", lw=1.0)
+        for i, (_, r) in enumerate(runs):
+            inset.plot(r.position[:, 0], r.position[:, 1], color=f"C{i}", lw=1.2)
+        half = 0.6
+        inset.set_xlim(zoom_corner[0] - 2 * half, zoom_corner[0] + half / 2)
+        inset.set_ylim(zoom_corner[1] - half, zoom_corner[1] + half)
+        inset.set_title(f"corner ({zoom_corner[0]:g}, {zoom_corner[1]:g}) m", fontsize=7)
+        inset.tick_params(labelsize=6)
+        inset.grid(alpha=0.3)
+
+
+def draw_gains(ax: Any, result: SimulationResult) -> None:
+    """The adaptive gains K_p and K_d against time."""
+    for name in _gain_names(result):
+        ax.plot(result.t, result.logs[name], lw=1.0, label=f"$K_{{{name[1]},{name[2:]}}}$")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("gain [N/m (K_p), N·s/m (K_d)]")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def draw_torques(ax: Any, result: SimulationResult) -> None:
+    """The motor torques against time."""
     for j in range(result.tau.shape[1]):
         ax.plot(result.t, result.tau[:, j], lw=1.0, label=f"$\\tau_{j + 1}$")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("torque [N·m]")
-    ax.legend()
-    ax.set_title("control input torque")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def plot_tracking(result: SimulationResult, path: Path, title: str) -> None:
+    """Path, gains (if logged) and torques of one run side by side."""
+    plt = _pyplot()
+    gains = bool(_gain_names(result))
+    ncols = 3 if gains else 2
+    fig, axes = plt.subplots(1, ncols, figsize=(5.2 * ncols, 4.8), constrained_layout=True)
+    draw_path(axes[0], [("end effector", result)])
+    axes[0].set_title("trajectory")
+    if gains:
+        draw_gains(axes[1], result)
+        axes[1].set_title("control gains")
+    draw_torques(axes[-1], result)
+    axes[-1].set_title("control input torque")
     fig.suptitle(title)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    _save(fig, path)
 
 
-def _gain_label(name: str) -> str:
-    """``Kp1`` -> ``$K_{p,1}$``."""
-    return f"$K_{{{name[1]},{name[2:]}}}$"
+def plot_paths(
+    runs: Sequence[tuple[str, SimulationResult]],
+    path: Path,
+    title: str,
+    zoom_corner: np.ndarray | None = None,
+) -> None:
+    """One path figure (the note's Figs. 7, 10, 13, 16-18)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 6.0), constrained_layout=True)
+    draw_path(ax, runs, zoom_corner)
+    ax.set_title(title)
+    _save(fig, path)
 
+
+def plot_gains(result: SimulationResult, path: Path, title: str) -> None:
+    """One gain-history figure (the note's Figs. 8, 11, 14)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.0, 4.2), constrained_layout=True)
+    draw_gains(ax, result)
+    ax.set_title(title)
+    _save(fig, path)
+
+
+def plot_torques(result: SimulationResult, path: Path, title: str) -> None:
+    """One torque figure (the note's Figs. 9, 12, 15)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.0, 4.2), constrained_layout=True)
+    draw_torques(ax, result)
+    ax.set_title(title)
+    _save(fig, path)
+
+
+def plot_membership(
+    sets: Sequence[Any], universe: tuple[float, float], path: Path, title: str, xlabel: str
+) -> None:
+    """Membership functions of one linguistic variable (the note's Figs. 2-4)."""
+    plt = _pyplot()
+    x = np.linspace(universe[0], universe[1], 801)
+    fig, ax = plt.subplots(figsize=(7.0, 3.6), constrained_layout=True)
+    for i, s in enumerate(sets):
+        ax.plot(x, s(x), lw=1.3, color=f"C{i % 10}")
+        peak = x[int(np.argmax(s(x)))]
+        ax.text(peak, 1.03, s.name, ha="center", fontsize=7)
+    ax.set_xlim(*universe)
+    ax.set_ylim(0, 1.12)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("membership μ [-]")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    _save(fig, path)
+
+
+def plot_surface(
+    u_pos: np.ndarray, u_vel: np.ndarray, lam: np.ndarray, path: Path, title: str
+) -> None:
+    """The adaptation surface λ1(u1, u3) (the note's Fig. 5)."""
+    plt = _pyplot()
+    fig = plt.figure(figsize=(7.0, 5.6), constrained_layout=True)
+    ax = fig.add_subplot(projection="3d")
+    ax.plot_surface(u_pos, u_vel, lam, cmap="viridis", linewidth=0, antialiased=True)
+    ax.set_xlabel("$u_1$ (position error, normalised)")
+    ax.set_ylabel("$u_3$ (velocity error, normalised)")
+    ax.set_zlabel(r"$\lambda_1$ [-]")
+    ax.set_title(title)
+    _save(fig, path)
+
+
+def plot_curve(u_vel: np.ndarray, lam: np.ndarray, path: Path, title: str) -> None:
+    """The adaptation curve λ3(u3) (the note's Fig. 6)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.0, 4.2), constrained_layout=True)
+    ax.plot(u_vel, lam, lw=1.5)
+    ax.set_xlabel("$u_3$ (velocity error, normalised) [-]")
+    ax.set_ylabel(r"$\lambda_3$ [-]")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    _save(fig, path)

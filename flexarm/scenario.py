@@ -126,12 +126,12 @@ class Scenario:
         data["controller"]["kind"] = kind
         return Scenario(data, self.source)
 
-    def with_simulation(self, **settings: Any) -> Scenario:
-        """The same scenario with some ``[simulation]`` settings replaced (None: unchanged)."""
+    def with_values(self, section: str, **values: Any) -> Scenario:
+        """The same scenario with some keys of one section replaced (None: unchanged)."""
         data = dict(self.data)
-        sim = dict(self.section("simulation"))
-        sim.update({k: v for k, v in settings.items() if v is not None})
-        data["simulation"] = sim
+        updated = dict(self.section(section))
+        updated.update({k: v for k, v in values.items() if v is not None})
+        data[section] = updated
         return Scenario(data, self.source)
 
     def resolve(self, relative: str) -> Path:

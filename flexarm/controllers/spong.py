@@ -1,0 +1,238 @@
+"""Spong's (indirect adaptive) composite controller, the note's second baseline (Sec. V).
+
+Spong, "Adaptive control of flexible joint manipulators", Systems & Control Letters 13,
+1989: by singular perturbation, the elastic-joint arm of Eqs. (1)-(2) splits into a
+quasi-steady-state (rigid) model and a fast boundary layer. The slow model is Eq. (1)
+plus Eq. (2) with q_m = q::
+
+    (M(q) + J_m) q̈ + C(q, q̇) q̇ = τ_s
+
+and the composite law is τ = τ_s + τ_f, with a Slotine–Li adaptive law on the slow model
+and a damping term on the fast one (sign as in the note's Eq. 11)::
+
+    τ_f = K_v (q̇ − q̇_m)                                   damps the deflection rate
+    q̇_r = q̇_d − Λ (q − q_d),   q̈_r = q̈_d − Λ (q̇ − q̇_d),   σ = q̇ − q̇_r
+    τ_s = (M̂(q) + Ĵ_m) q̈_r + Ĉ(q, q̇) q̇_r − K_d σ = Y(q, q̇, q̇_r, q̈_r) θ̂ − K_d σ
+
+The note assumes "perfect approximation": the estimates are the true matrices. That is
+the default here (``adaptive=False``): M from Pinocchio's CRBA, C from Pinocchio's
+Christoffel-symbol Coriolis matrix (so Ṁ − 2C is skew-symmetric and, on the slow model,
+d/dt(½ σᵀ (M + J_m) σ) = −σᵀ K_d σ), J_m the plant's motor inertia. Gains of the note:
+Λ = diag[1] 1/s, K_d = diag[2] N·m·s/rad, K_v = diag[35] N·m·s/rad.
+
+``adaptive=True`` (a bonus; not in the note's runs) is Slotine and Li's gradient law
+θ̂̇ = −Γ Yᵀ σ, with θ̂ in the controller state. θ = [π_1 … π_n, J_m,1 … J_m,n]: the ten
+inertial parameters π_j = [m, m c, I] of every link in Pinocchio's convention
+(``Inertia.toDynamicParameters``) and the n motor inertias; θ̂(0) is the true θ scaled
+by ``initial_estimate_scale`` (default 0.5: every parameter underestimated by 50 %).
+The regressor is exact (:class:`SlotineLiRegressor`). q_d, q̇_d, q̈_d come from the
+closed-loop inverse kinematics of the reference-model output
+(:mod:`flexarm.controllers.joint_reference`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, ClassVar
+
+import numpy as np
+import pinocchio as pin
+
+from flexarm.arm import Arm
+from flexarm.controllers.base import Observation
+from flexarm.controllers.joint_reference import (
+    JointSpaceController,
+    JointTarget,
+    check_gain,
+    per_joint,
+)
+from flexarm.errors import ControllerError
+
+if TYPE_CHECKING:
+    from flexarm.plant import FlexibleJointArm
+
+
+class SlotineLiRegressor:
+    """Exact regressor of the slow model: Y(q, q̇, q̇_r, q̈_r) θ = (M + J_m) q̈_r + C(q, q̇) q̇_r.
+
+    Pinocchio's ``computeJointTorqueRegressor`` gives R(q, v, a) with R π = M(q) a + C(q, v) v
+    (the RNEA; gravity is zero). Slotine–Li needs C(q, q̇) q̇_r with two *different*
+    velocities. With the Christoffel C, C(q, v) w = Σ_jk Γ_ijk v_k w_j and Γ_ijk is
+    symmetric in (j, k), so (v, w) ↦ C(q, v) w is a symmetric bilinear form and by
+    polarisation::
+
+        M a + C(q, v) w = ½ [R(q, v + w, 2a) − R(q, v, 0) − R(q, w, 0)] π
+
+    (three RNEA regressors; the M a term of the first is 2 M a / 2). The motor part is
+    J_m q̈_r = diag(q̈_r) J_m.
+
+    Args:
+        arm: the arm (gravity zero).
+        motor_inertia: J_m [kg·m²], shape (n,).
+    """
+
+    def __init__(self, arm: Arm, motor_inertia: np.ndarray) -> None:
+        self._model = arm.model
+        self._data = arm.model.createData()
+        self.n = arm.nq
+        links = [arm.model.inertias[j].toDynamicParameters() for j in range(1, arm.model.njoints)]
+        self.true_parameters = np.concatenate(links + [np.asarray(motor_inertia, dtype=float)])
+
+    @property
+    def size(self) -> int:
+        """Number of parameters p = 10 n + n."""
+        return int(self.true_parameters.size)
+
+    def __call__(
+        self, q: np.ndarray, dq: np.ndarray, dq_r: np.ndarray, ddq_r: np.ndarray
+    ) -> np.ndarray:
+        """Y [mixed units], shape (n, p), such that Y θ is the slow-model torque [N·m]."""
+        model, data = self._model, self._data
+        zero = np.zeros(self.n)
+        both = pin.computeJointTorqueRegressor(model, data, q, dq + dq_r, 2.0 * ddq_r).copy()
+        both -= pin.computeJointTorqueRegressor(model, data, q, dq, zero)
+        both -= pin.computeJointTorqueRegressor(model, data, q, dq_r, zero)
+        return np.hstack([0.5 * both, np.diag(ddq_r)])
+
+
+@dataclass(frozen=True)
+class SpongController(JointSpaceController):
+    """Spong's composite controller with a Slotine–Li slow term (module docstring).
+
+    Attributes:
+        Lambda: Λ [1/s], scalar or one per joint, > 0 (note: 1).
+        Kd: K_d [N·m·s/rad] on σ, scalar or one per joint, >= 0 (note: 2).
+        Kv: K_v [N·m·s/rad] of the fast term, scalar or one per joint, >= 0 (note: 35).
+        adaptive: False (the note's "perfect approximation": exact M, C, J_m) or True
+            (Slotine–Li parameter adaptation).
+        adaptation_gain: Γ (adaptive only), scalar or one per parameter (p = 11 n), > 0;
+            units [param²/(N·m·s)] per parameter. Not in the note; 0.1 by measurement
+            (docs/baselines.md): it lowers the error side after side on k = 500 and 200,
+            while 0.3 already oscillates and 1 diverges on k = 500 (it converges on a
+            near-rigid k = 10⁴ plant, the model Slotine–Li is designed for).
+        initial_estimate_scale: θ̂(0) = scale × θ (adaptive only), >= 0 (0.5: 50 % low).
+        joint_reference: how q_d is derived (keyword only; default CLIK, κ = 20 1/s).
+    """
+
+    name: ClassVar[str] = "spong"
+    Lambda: float | tuple[float, ...] = 1.0
+    Kd: float | tuple[float, ...] = 2.0
+    Kv: float | tuple[float, ...] = 35.0
+    adaptive: bool = False
+    adaptation_gain: float | tuple[float, ...] = 0.1
+    initial_estimate_scale: float = 0.5
+    _motor_inertia: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
+    _regressor: SlotineLiRegressor | None = field(
+        default=None, init=False, repr=False, compare=False
+    )
+
+    def __post_init__(self) -> None:
+        check_gain(self.Lambda, "spong.Lambda (Λ)", "1/s", strict=True)
+        check_gain(self.Kd, "spong.Kd (K_d)", "N·m·s/rad")
+        check_gain(self.Kv, "spong.Kv (K_v)", "N·m·s/rad")
+        check_gain(self.adaptation_gain, "spong.adaptation_gain (Γ)", "", strict=True)
+        scale = self.initial_estimate_scale
+        if not (np.isfinite(scale) and scale >= 0):
+            raise ControllerError(f"spong.initial_estimate_scale must be >= 0, got {scale}")
+        if not isinstance(self.adaptive, bool):
+            raise ControllerError(f"spong.adaptive must be True or False, got {self.adaptive!r}")
+
+    def _bind_extra(self, plant: FlexibleJointArm) -> None:
+        """Check gain lengths; take J_m from the plant; build the regressor if adaptive."""
+        n = plant.n
+        per_joint(self.Lambda, n, "spong.Lambda (Λ)")
+        per_joint(self.Kd, n, "spong.Kd (K_d)")
+        per_joint(self.Kv, n, "spong.Kv (K_v)")
+        jm = np.asarray(plant.joints.motor_inertia, dtype=float)
+        object.__setattr__(self, "_motor_inertia", np.diag(jm))
+        regressor = SlotineLiRegressor(plant.arm, jm) if self.adaptive else None
+        object.__setattr__(self, "_regressor", regressor)
+        if regressor is not None:
+            gamma = np.atleast_1d(np.asarray(self.adaptation_gain, dtype=float))
+            if gamma.size not in (1, regressor.size):
+                raise ControllerError(
+                    f"spong.adaptation_gain (Γ): expected a scalar or {regressor.size} values "
+                    f"(10 per link and 1 per motor), got {gamma.size}"
+                )
+
+    @property
+    def regressor(self) -> SlotineLiRegressor:
+        """The bound regressor (adaptive mode, after :meth:`bind`)."""
+        regressor = self._regressor
+        if regressor is None:
+            raise ControllerError(
+                "spong: the regressor exists only for a bound controller with adaptive=True"
+            )
+        return regressor
+
+    @property
+    def extra_state_size(self) -> int:
+        """p = 11 n parameter estimates when adaptive, else 0."""
+        return self.regressor.size if self.adaptive else 0
+
+    def _initial_extra(self, obs: Observation) -> np.ndarray:
+        """θ̂(0) = initial_estimate_scale × θ."""
+        if not self.adaptive:
+            return np.zeros(0)
+        return self.initial_estimate_scale * self.regressor.true_parameters
+
+    def _slow(
+        self, obs: Observation, target: JointTarget, theta: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """(τ_s without −K_d σ, σ, Y or None) at this instant."""
+        lam = np.asarray(self.Lambda)
+        e, de = obs.q - target.q, obs.dq - target.dq
+        dq_r = target.dq - lam * e
+        ddq_r = target.ddq - lam * de
+        sigma = de + lam * e
+        if self.adaptive:
+            Y = self.regressor(obs.q, obs.dq, dq_r, ddq_r)
+            return Y @ theta, sigma, Y
+        arm = self.joints.arm
+        Mbar = obs.arm.M + self._motor_inertia
+        return Mbar @ ddq_r + arm.coriolis_matrix(obs.q, obs.dq) @ dq_r, sigma, None
+
+    def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
+        """τ = τ_s + τ_f [N·m] (module docstring)."""
+        n = self.joints.n
+        target = self.joints.target(obs, z[:n])
+        feedforward, sigma, _ = self._slow(obs, target, z[n:])
+        return feedforward - np.asarray(self.Kd) * sigma + np.asarray(self.Kv) * (obs.dq - obs.dqm)
+
+    def _extra_derivative(
+        self, obs: Observation, target: JointTarget, extra: np.ndarray
+    ) -> np.ndarray:
+        """θ̂̇ = −Γ Yᵀ σ (Slotine–Li)."""
+        _, sigma, Y = self._slow(obs, target, extra)
+        if Y is None:  # not adaptive: no parameter state
+            return np.zeros(0)
+        return -np.asarray(self.adaptation_gain) * (Y.T @ sigma)
+
+    def log_names(self, plant: FlexibleJointArm) -> tuple[str, ...]:
+        """The base's logs and ``sigma`` ‖σ‖ [rad/s]; adaptive mode adds three more.
+
+        ``theta_norm`` ‖θ̂‖ [mixed units], ``theta_error`` ‖θ̂ − θ‖/‖θ‖ [-] and
+        ``model_error`` ‖Y (θ̂ − θ)‖ [N·m], the slow-model torque error along the motion.
+        """
+        names = super().log_names(plant) + ("sigma",)
+        if self.adaptive:
+            names += ("theta_norm", "theta_error", "model_error")
+        return names
+
+    def log(self, obs: Observation, z: np.ndarray) -> np.ndarray:
+        """Values of :meth:`log_names`."""
+        n = self.joints.n
+        target = self.joints.target(obs, z[:n])
+        theta = z[n:]
+        _, sigma, Y = self._slow(obs, target, theta)
+        values = [self._base_log(obs, target), [np.linalg.norm(sigma)]]
+        if Y is not None:
+            true = self.regressor.true_parameters
+            values.append(
+                [
+                    np.linalg.norm(theta),
+                    np.linalg.norm(theta - true) / np.linalg.norm(true),
+                    np.linalg.norm(Y @ (theta - true)),
+                ]
+            )
+        return np.concatenate(values)
