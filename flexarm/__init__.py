@@ -8,9 +8,16 @@ the simulator (:mod:`.simulate`) and judged by the metrics (:mod:`.metrics`).
 """
 
 from flexarm.arm import Arm, load_arm, shipped_urdf
-from flexarm.controllers import Controller, FuzzyAdaptiveController, Observation, PassiveController
+from flexarm.controllers import (
+    Controller,
+    FuzzyAdaptiveController,
+    Observation,
+    PassiveController,
+    PDController,
+    SpongController,
+)
 from flexarm.errors import FlexarmError
-from flexarm.joints import JointModel, LinearJoints
+from flexarm.joints import JointModel, LinearJoints, NonlinearJoints
 from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
 from flexarm.simulate import SimulationResult, simulate
@@ -25,11 +32,14 @@ __all__ = [
     "FuzzyAdaptiveController",
     "JointModel",
     "LinearJoints",
+    "NonlinearJoints",
     "Observation",
+    "PDController",
     "PassiveController",
     "Polyline",
     "ReferenceModel",
     "SimulationResult",
+    "SpongController",
     "Trajectory",
     "load_arm",
     "shipped_urdf",

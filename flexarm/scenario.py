@@ -8,11 +8,11 @@ Every key is checked: unknown keys, wrong types, non-finite or out-of-range numb
 Schema (every section and key optional; defaults are the note's nominal experiment)::
 
     [arm]        urdf = "file.urdf", end_effector = "frame"
-    [joints]     model = "linear", stiffness = 500.0, motor_inertia = 1.0
+    [joints]     model = "linear" | "nonlinear", stiffness = 500.0, motor_inertia = 1.0, ...
     [trajectory] kind = "square", side = 12.6, center = [0, 0], duration = 60.0
                  (kind = "circle": radius, center, duration, start_angle)
     [reference]  form = "standard" | "printed", omega_n = 10.0, zeta = 0.9
-    [controller] kind = "fuzzy" | "passive", fast_gain = 35.0, fuzzy = "fuzzy.json"
+    [controller] kind = "fuzzy" | "pd" | "spong" | "passive", and that controller's gains
     [simulation] duration, rtol, atol, method, sample_rate
 """
 
@@ -27,16 +27,59 @@ from pathlib import Path
 from typing import Any
 
 from flexarm.arm import load_arm
-from flexarm.controllers import Controller, FuzzyAdaptiveController, PassiveController
+from flexarm.controllers import (
+    Controller,
+    FuzzyAdaptiveController,
+    PassiveController,
+    PDController,
+    SpongController,
+)
 from flexarm.errors import FlexarmError, ScenarioError
-from flexarm.joints import LinearJoints
+from flexarm.joints import LinearJoints, NonlinearJoints
+from flexarm.joints import nonlinear as _nonlinear
 from flexarm.plant import FlexibleJointArm
 from flexarm.reference import FORMS, ReferenceModel
-from flexarm.simulate import DEFAULT_ATOL, DEFAULT_METHOD, DEFAULT_RTOL, DEFAULT_SAMPLE_RATE
+from flexarm.simulate import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLE_RATE
 from flexarm.trajectory import Circle, Trajectory, square
 
-CONTROLLERS = ("fuzzy", "passive")
-JOINT_MODELS = ("linear",)
+#: Joint models and controllers by name, with the keys their sections take (beside
+#: ``model`` / ``kind``): key -> (kind, range) as in _SCHEMA.
+JOINT_MODELS: dict[str, tuple[type, dict[str, tuple[str, str]]]] = {
+    "linear": (
+        LinearJoints,
+        {"stiffness": ("numbers", "positive"), "motor_inertia": ("numbers", "positive")},
+    ),
+    "nonlinear": (
+        NonlinearJoints,
+        {
+            **{key: ("numbers", "") for key in _nonlinear.PARAMETERS},
+            **{key: ("bool", "") for key in _nonlinear.SWITCHES},
+        },
+    ),
+}
+CONTROLLER_KINDS: dict[str, tuple[type, dict[str, tuple[str, str]]]] = {
+    "fuzzy": (
+        FuzzyAdaptiveController,
+        {"fast_gain": ("numbers", "nonnegative"), "fuzzy": ("str", "")},
+    ),
+    "pd": (
+        PDController,
+        {"kp": ("numbers", "positive"), "kd": ("numbers", "nonnegative"), "form": ("str", "")},
+    ),
+    "spong": (
+        SpongController,
+        {
+            "Lambda": ("numbers", "positive"),
+            "Kd": ("numbers", "nonnegative"),
+            "Kv": ("numbers", "nonnegative"),
+            "adaptive": ("bool", ""),
+            "adaptation_gain": ("numbers", "positive"),
+            "initial_estimate_scale": ("number", "positive"),
+        },
+    ),
+    "passive": (PassiveController, {}),
+}
+CONTROLLERS = tuple(CONTROLLER_KINDS)
 TRAJECTORIES = ("square", "circle")
 _METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 
@@ -45,11 +88,7 @@ _METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 _SCHEMA: dict[str, dict[str, tuple[str, str]]] = {
     "": {"name": ("str", ""), "description": ("str", "")},
     "arm": {"urdf": ("str", ""), "end_effector": ("str", "")},
-    "joints": {
-        "model": ("str", ""),
-        "stiffness": ("numbers", "positive"),
-        "motor_inertia": ("numbers", "positive"),
-    },
+    "joints": {"model": ("str", "")},  # plus the model's keys, JOINT_MODELS
     "trajectory": {
         "kind": ("str", ""),
         "side": ("number", "positive"),
@@ -63,11 +102,7 @@ _SCHEMA: dict[str, dict[str, tuple[str, str]]] = {
         "omega_n": ("number", "positive"),
         "zeta": ("number", "positive"),
     },
-    "controller": {
-        "kind": ("str", ""),
-        "fast_gain": ("numbers", "nonnegative"),
-        "fuzzy": ("str", ""),
-    },
+    "controller": {"kind": ("str", "")},  # plus the kind's keys, CONTROLLER_KINDS
     "simulation": {
         "duration": ("number", "positive"),
         "rtol": ("number", "positive"),
@@ -78,6 +113,7 @@ _SCHEMA: dict[str, dict[str, tuple[str, str]]] = {
 }
 _KIND_TEXT = {
     "str": "a string",
+    "bool": "true or false",
     "number": "a number",
     "numbers": "a number or a list of numbers",
     "point": "[x, y] in m",
@@ -146,13 +182,10 @@ class Scenario:
         arm_spec = self.section("arm")
         urdf = self.resolve(arm_spec["urdf"]) if "urdf" in arm_spec else None
         arm = load_arm(urdf, arm_spec.get("end_effector"))
-        joints = self.section("joints")
-        model = LinearJoints(
-            stiffness=joints.get("stiffness", 500.0),
-            motor_inertia=joints.get("motor_inertia", 1.0),
-        )
+        values = dict(self.section("joints"))
+        cls, _ = JOINT_MODELS[values.pop("model", "linear")]
         try:
-            return FlexibleJointArm(arm, model)
+            return FlexibleJointArm(arm, cls(**_tuples(values)))
         except FlexarmError as exc:
             raise ScenarioError(f"{self._where}: [joints]: {exc}") from exc
 
@@ -173,19 +206,18 @@ class Scenario:
         return ReferenceModel(**self.section("reference"))
 
     def build_controller(self) -> Controller:
-        """The controller of ``[controller]``."""
-        spec = dict(self.section("controller"))
-        kind = spec.pop("kind", "fuzzy")
-        if kind == "passive":
-            return PassiveController()
-        fast_gain = spec.get("fast_gain", 35.0)
-        fast_gain = tuple(fast_gain) if isinstance(fast_gain, list) else fast_gain
-        if "fuzzy" in spec:
+        """The controller of ``[controller]``, with the note's gains where none are given."""
+        values = dict(self.section("controller"))
+        cls, _ = CONTROLLER_KINDS[values.pop("kind", "fuzzy")]
+        if "fuzzy" in values:
             from flexarm.fuzzy import load_fuzzy_export
 
-            schedule = load_fuzzy_export(self.resolve(spec["fuzzy"]))
-            return FuzzyAdaptiveController(schedule=schedule, fast_gain=fast_gain)
-        return FuzzyAdaptiveController(fast_gain=fast_gain)
+            values["schedule"] = load_fuzzy_export(self.resolve(values.pop("fuzzy")))
+        try:
+            controller: Controller = cls(**_tuples(values))
+        except FlexarmError as exc:
+            raise ScenarioError(f"{self._where}: [controller]: {exc}") from exc
+        return controller
 
     def simulation_settings(self) -> dict[str, Any]:
         """Keyword arguments for :func:`flexarm.simulate.simulate` from ``[simulation]``."""
@@ -194,7 +226,7 @@ class Scenario:
             "duration": sim.get("duration"),
             "rtol": sim.get("rtol", DEFAULT_RTOL),
             "atol": sim.get("atol", DEFAULT_ATOL),
-            "method": sim.get("method", DEFAULT_METHOD),
+            "method": sim.get("method"),
             "sample_rate": sim.get("sample_rate", DEFAULT_SAMPLE_RATE),
         }
 
@@ -238,31 +270,54 @@ def _validate(data: Mapping[str, Any], where: str) -> None:
                 raise ScenarioError(f"{where}: [{key}] must be a table, got {value!r}")
             _validate_section(key, value, where)
         elif key in _SCHEMA[""]:
-            _check_value("", key, value, where)
+            _check_value(key, *_SCHEMA[""][key], value, where)
         else:
             sections = ", ".join(f"[{s}]" for s in _SCHEMA if s)
             raise ScenarioError(f"{where}: unknown key {key!r}; sections are {sections}")
     _check_choices(data, where)
 
 
+def _section_schema(section: str, values: Mapping[str, Any], where: str) -> dict[str, Any]:
+    """The keys a section takes; for joints and controller, those of the chosen kind."""
+    schema = dict(_SCHEMA[section])
+    for name, selector, default, kinds in (
+        ("joints", "model", "linear", JOINT_MODELS),
+        ("controller", "kind", "fuzzy", CONTROLLER_KINDS),
+    ):
+        if section == name:
+            choice = values.get(selector, default)
+            if choice not in kinds:
+                raise ScenarioError(
+                    f"{where}: {section}.{selector} must be one of {', '.join(kinds)}, "
+                    f"got {choice!r}"
+                )
+            schema.update(kinds[choice][1])
+    return schema
+
+
 def _validate_section(section: str, values: Mapping[str, Any], where: str) -> None:
-    allowed = _SCHEMA[section]
+    allowed = _section_schema(section, values, where)
     for key, value in values.items():
         if key not in allowed:
             raise ScenarioError(
                 f"{where}: unknown key {section}.{key}; allowed: {', '.join(allowed)}"
             )
-        _check_value(section, key, value, where)
+        _check_value(f"{section}.{key}" if section else key, *allowed[key], value, where)
+
+
+def _tuples(values: Mapping[str, Any]) -> dict[str, Any]:
+    """TOML lists (per-joint values) as tuples, which frozen dataclasses keep hashable."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
 
 
 def _is_number(value: Any) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
-def _check_value(section: str, key: str, value: Any, where: str) -> None:
-    kind, rule = _SCHEMA[section][key]
-    dotted = f"{section}.{key}" if section else key
-    if kind == "str":
+def _check_value(dotted: str, kind: str, rule: str, value: Any, where: str) -> None:
+    if kind == "bool":
+        ok, numbers = isinstance(value, bool), []
+    elif kind == "str":
         ok, numbers = isinstance(value, str), []
     elif kind == "number":
         ok, numbers = _is_number(value), [value]
@@ -285,10 +340,8 @@ def _check_value(section: str, key: str, value: Any, where: str) -> None:
 
 def _check_choices(data: Mapping[str, Any], where: str) -> None:
     for section, key, choices in (
-        ("joints", "model", JOINT_MODELS),
         ("trajectory", "kind", TRAJECTORIES),
         ("reference", "form", FORMS),
-        ("controller", "kind", CONTROLLERS),
         ("simulation", "method", _METHODS),
     ):
         value = data.get(section, {}).get(key)

@@ -27,9 +27,9 @@ from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
 from flexarm.trajectory import Trajectory
 
-#: Integrator and tolerances chosen by measurement (docs/simulation.md): on the nominal
-#: fuzzy run they keep the end-effector path within 1 mm of a rtol 1e-10 run.
-DEFAULT_METHOD = "RK45"
+#: Tolerances chosen by measurement (docs/simulation.md): on the nominal fuzzy run they
+#: keep the end-effector path within 1 mm of a rtol 1e-10 run. The method is the
+#: controller's ``integration_method`` (RK45 unless the law makes the loop stiff).
 DEFAULT_RTOL = 1e-4
 DEFAULT_ATOL = 1e-6
 DEFAULT_SAMPLE_RATE = 100.0  # Hz
@@ -91,7 +91,7 @@ def simulate(
     reference: ReferenceModel | None = None,
     rtol: float = DEFAULT_RTOL,
     atol: float = DEFAULT_ATOL,
-    method: str = DEFAULT_METHOD,
+    method: str | None = None,
     sample_rate: float = DEFAULT_SAMPLE_RATE,
 ) -> SimulationResult:
     """Integrate the closed loop and sample it.
@@ -111,7 +111,8 @@ def simulate(
             (ω_n = 10 rad/s, ζ = 0.9, standard form).
         rtol: relative tolerance of the integrator (> 0).
         atol: absolute tolerance of the integrator (> 0).
-        method: a :func:`scipy.integrate.solve_ivp` method.
+        method: a :func:`scipy.integrate.solve_ivp` method; default the controller's
+            ``integration_method``.
         sample_rate: output samples per second [Hz].
 
     Raises:
@@ -146,6 +147,7 @@ def simulate(
         ]
     )
     controller = controller.bind(plant, trajectory)
+    method = method or controller.integration_method
     A, B = reference.matrices(m)
     closed_loop = _ClosedLoop(plant, controller, desired, A, B)
     obs0 = closed_loop.observe(0.0, x0_plant, reference.initial_state(desired(0.0)[0]))

@@ -77,7 +77,7 @@ def test_scenario_may_use_an_exported_fuzzy_system(tmp_path):
 
 
 def test_builtin_scenarios_are_the_notes_plants():
-    assert {"nominal", "soft"} <= set(builtin_names())
+    assert set(builtin_names()) == {"nominal", "soft", "nonlinear"}
     assert load_scenario("nominal").build_plant().joints.stiffness.tolist() == [500.0, 500.0]
     assert load_scenario("soft").build_plant().joints.stiffness.tolist() == [200.0, 200.0]
 
@@ -86,7 +86,7 @@ BAD_SCENARIOS = [
     ("[joints]\nstiffness = -5.0\n", "joints.stiffness must be > 0, got -5"),
     ("[joints]\nstiffness = nan\n", "joints.stiffness must be finite"),
     ("[joints]\nstiffnes = 5.0\n", "unknown key joints.stiffnes; allowed: model, stiffness"),
-    ("[joints]\nmodel = \"rubber\"\n", "joints.model must be one of linear"),
+    ("[joints]\nmodel = \"rubber\"\n", "joints.model must be one of linear, nonlinear"),
     ("[joints]\nstiffness = [500.0, 500.0, 500.0]\n", "expected a scalar or 2 values, got 3"),
     ("[joints]\nmotor_inertia = \"heavy\"\n", "joints.motor_inertia must be a number or a list"),
     ("[arm]\nurdf = \"missing.urdf\"\n", "URDF file not found"),
@@ -94,12 +94,18 @@ BAD_SCENARIOS = [
     ("[trajectory]\ncenter = [1.0]\n", r"trajectory.center must be \[x, y\] in m"),
     ("[trajectory]\nduration = 0\n", "trajectory.duration must be > 0"),
     ("[reference]\nform = \"book\"\n", "reference.form must be one of standard, printed"),
-    ("[controller]\nkind = \"lqr\"\n", "controller.kind must be one of fuzzy, passive"),
+    ("[controller]\nkind = \"lqr\"\n", "controller.kind must be one of fuzzy, pd, spong, passive"),
     ("[controller]\nfast_gain = -1.0\n", "controller.fast_gain must be >= 0"),
     ("[simulation]\nrtol = 0.0\n", "simulation.rtol must be > 0"),
     ("[simulation]\nmethod = \"Euler\"\n", "simulation.method must be one of"),
     ("[simulation]\nduration = true\n", "simulation.duration must be a number"),
     ("colour = \"red\"\n", "unknown key 'colour'"),
+    ("[joints]\nmodel = \"nonlinear\"\nfriction = 1\n", "joints.friction must be true or false"),
+    ("[joints]\nmodel = \"nonlinear\"\nwindup_stiffness = 900.0\n", "windup_stiffness"),
+    ("[joints]\nmodel = \"linear\"\nfriction = true\n", "unknown key joints.friction"),
+    ("[controller]\nkind = \"pd\"\nkp = -1.0\n", "controller.kp must be > 0"),
+    ("[controller]\nkind = \"pd\"\nfast_gain = 3.0\n", "unknown key controller.fast_gain"),
+    ("[controller]\nkind = \"spong\"\nadaptive = \"yes\"\n", "controller.adaptive must be true"),
     ("joints = 5\n", r"\[joints\] must be a table"),
     ("[joints\n", "invalid TOML"),
 ]

@@ -154,7 +154,9 @@ def test_friction_power_is_positive_whenever_the_motor_moves(v, fc, fs, fv, vs, 
                             stribeck_velocity=vs, friction_smoothing=eps)
     power = v * model.motor_friction(np.array([v]))[0]
     assert power >= 0.0
-    if fc + fs + fv > 0 and abs(v) > 1e-3:
+    # strictly dissipative while moving, unless only the Stribeck bump is present: it decays
+    # as exp(−(v/v_s)²) and underflows to 0 far above v_s
+    if fc + fv > 0 and abs(v) > 1e-3:
         assert power > 0.0
 
 

@@ -67,10 +67,14 @@ class Controller(ABC):
     Attributes:
         name: short name used on the command line and in output folders.
         state_size: length of the internal state z (0 for static laws).
+        integration_method: the scipy method :func:`flexarm.simulate.simulate` uses for
+            this controller unless told otherwise (chosen by measurement per law; a law
+            that makes the closed loop stiff names an implicit or switching method).
     """
 
     name: ClassVar[str] = "controller"
     state_size: ClassVar[int] = 0
+    integration_method: ClassVar[str] = "RK45"
 
     def bind(self, plant: FlexibleJointArm, trajectory: Trajectory | None) -> Controller:
         """Check the controller fits the plant and precompute what it needs.

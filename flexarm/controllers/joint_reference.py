@@ -188,11 +188,15 @@ def check_gain(
     Raises:
         ControllerError: naming the field, the bound and the value.
     """
-    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    try:
+        arr = np.atleast_1d(np.asarray(value, dtype=float))
+    except (TypeError, ValueError) as exc:
+        raise ControllerError(f"{name} must be a number or one per joint, got {value!r}") from exc
     ok = np.isfinite(arr) & ((arr > 0) if strict else (arr >= 0))
     if arr.ndim != 1 or arr.size == 0 or not np.all(ok):
         bound = "> 0" if strict else ">= 0"
-        raise ControllerError(f"{name} must be {bound} {unit}, got {arr.tolist()}")
+        limit = f"{bound} {unit}".rstrip()
+        raise ControllerError(f"{name} must be {limit}, got {arr.tolist()}")
 
 
 def per_joint(value: float | tuple[float, ...], n: int, name: str) -> np.ndarray:
@@ -222,9 +226,7 @@ class JointSpaceController(Controller):
     """
 
     joint_reference: JointReference = field(default_factory=JointReference, kw_only=True)
-    _joints: BoundJointReference | None = field(
-        default=None, init=False, repr=False, compare=False
-    )
+    _joints: BoundJointReference | None = field(default=None, init=False, repr=False, compare=False)
 
     def bind(self, plant: FlexibleJointArm, trajectory: Trajectory | None) -> Controller:
         """A copy bound to the plant: joint reference built, per-joint gains checked.

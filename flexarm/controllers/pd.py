@@ -59,6 +59,10 @@ class PDController(JointSpaceController):
     """
 
     name: ClassVar[str] = "pd"
+    #: The motor damping K_d / J_m = 1000 1/s makes the loop stiff: RK45 needs ~110 000
+    #: evaluations for the note's run, LSODA ~10x fewer at the same 0.1 mm path accuracy
+    #: (docs/simulation.md).
+    integration_method: ClassVar[str] = "LSODA"
     kp: float | tuple[float, ...] = 3025.0
     kd: float | tuple[float, ...] = 1000.0
     form: PDForm = "tracking"

@@ -107,9 +107,9 @@ class SpongController(JointSpaceController):
             (Slotine–Li parameter adaptation).
         adaptation_gain: Γ (adaptive only), scalar or one per parameter (p = 11 n), > 0;
             units [param²/(N·m·s)] per parameter. Not in the note; 0.1 by measurement
-            (docs/baselines.md): it lowers the error side after side on k = 500 and 200,
-            while 0.3 already oscillates and 1 diverges on k = 500 (it converges on a
-            near-rigid k = 10⁴ plant, the model Slotine–Li is designed for).
+            (docs/baselines.md): it lowers the error side after side on k = 500 and 200;
+            with 0.3 the decrease is no longer monotone and 1 diverges on k = 500 (it
+            converges on a near-rigid k = 10⁴ plant, the model Slotine–Li is made for).
         initial_estimate_scale: θ̂(0) = scale × θ (adaptive only), >= 0 (0.5: 50 % low).
         joint_reference: how q_d is derived (keyword only; default CLIK, κ = 20 1/s).
     """
@@ -225,14 +225,17 @@ class SpongController(JointSpaceController):
         target = self.joints.target(obs, z[:n])
         theta = z[n:]
         _, sigma, Y = self._slow(obs, target, theta)
-        values = [self._base_log(obs, target), [np.linalg.norm(sigma)]]
+        values: list[np.ndarray] = [self._base_log(obs, target), np.array([np.linalg.norm(sigma)])]
         if Y is not None:
             true = self.regressor.true_parameters
+            error = theta - true
             values.append(
-                [
-                    np.linalg.norm(theta),
-                    np.linalg.norm(theta - true) / np.linalg.norm(true),
-                    np.linalg.norm(Y @ (theta - true)),
-                ]
+                np.array(
+                    [
+                        np.linalg.norm(theta),
+                        np.linalg.norm(error) / np.linalg.norm(true),
+                        np.linalg.norm(Y @ error),
+                    ]
+                )
             )
         return np.concatenate(values)

@@ -5,5 +5,6 @@
 
 from flexarm.joints.base import JointModel
 from flexarm.joints.linear import LinearJoints
+from flexarm.joints.nonlinear import NonlinearJoints
 
-__all__ = ["JointModel", "LinearJoints"]
+__all__ = ["JointModel", "LinearJoints", "NonlinearJoints"]

@@ -24,7 +24,8 @@ The spring energy is the exact integral of the elastic part::
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -70,6 +71,11 @@ class NonlinearJoints:
     closed-loop square run has joint torques of ~5-30 N·m, motor speeds of ~0.1-0.9
     rad/s and joint deflections of ~0.003-0.07 rad; docs/joints.md justifies each one.
 
+    The coupling S is constant, which is exact when all joint axes are parallel (a planar
+    arm such as the note's). The rotor inertia the links carry (rotor k spinning with
+    q̇_1 + … + q̇_(k−1), which would add J_m,k / r_k² to M(q)) is neglected: M(q) stays the
+    URDF's link inertia, as in Eqs. (1)-(2), so the switch changes only the cross term.
+
     Attributes:
         stiffness: k1 [N·m/rad], the linear (large-load) stiffness (note: 500 nominal).
         motor_inertia: J_m [kg·m²], rotor inertia reflected to the link side (note: 1).
@@ -77,23 +83,24 @@ class NonlinearJoints:
             Armstrong-Hélouvry, Dupont & Canudas de Wit 1994).
         hardening: switch for the cubic hardening term k3 δ³ (Tuttle & Seering 1996;
             Taghirad & Bélanger 1998).
-        soft_windup: switch for the soft wind-up, stiffness k0 < k1 for |δ| ≲ δ_w
-            (Tuttle & Seering 1996; Kircanski & Goldenberg 1997).
+        soft_windup: switch for the soft wind-up, stiffness k0 < k1 for |δ| ≲ δ_w: a C∞
+            version of the piecewise-linear wind-up curve (Tuttle & Seering 1996;
+            Kircanski & Goldenberg 1997) with the same asymptotes.
         inertial_coupling: switch for the rotor coupling S of the full flexible-joint
-            model (Tomei 1991; De Luca & Book, Springer Handbook of Robotics).
+            model (De Luca & Book, Springer Handbook of Robotics; Spong 1987 neglects it).
         joint_damping: switch for the viscous spring damping d δ̇ (off by default).
         cubic_stiffness: k3 [N·m/rad³]; default 6.0e4, so the local stiffness
-            k1 + 3 k3 δ² doubles at δ = 0.053 rad, within the arm's deflection range
-            (harmonic-drive catalogues: 2-3× stiffening over the rated torque range).
+            k1 + 3 k3 δ² doubles at δ = 0.053 rad and reaches 2.8 k1 at the largest
+            deflection of the square run (0.07 rad).
         windup_stiffness: k0 [N·m/rad], the stiffness at zero deflection, 0 < k0 <= k1;
-            default 150 (k0/k1 = 0.3: Tuttle & Seering report the zero-load stiffness
-            several times below the loaded one).
+            default 150 (k0/k1 = 0.3, below the note's "soft" 200).
         windup_angle: δ_w [rad], the width of the soft region; default 0.01, about the
-            RMS deflection of joint 1 on the note's square, so the soft region is where
-            the joint spends most of its time.
-        coulomb_friction: F_c [N·m]; default 0.5 (~2 % of the peak torque).
-        static_friction: F_s [N·m], the friction at breakaway; default 0.8 (F_s/F_c = 1.6,
-            Armstrong-Hélouvry et al. 1994 report 1.2-2).
+            RMS deflection of joint 1 on the note's square; the torque at δ_w, 2.4 N·m,
+            is ~8 % of the peak torque.
+        coulomb_friction: F_c [N·m]; default 0.5 (~2 % of the peak torque, a third of
+            joint 2's RMS torque).
+        static_friction: F_s [N·m], the friction at breakaway; default 0.8 (60 % above
+            F_c, so that the Stribeck drop is pronounced).
         viscous_friction: F_v [N·m·s/rad]; default 1.0 (1 N·m at 1 rad/s).
         stribeck_velocity: v_s [rad/s]; default 0.05, well below the arm's motor speeds
             so that the friction drop is crossed at every reversal.
@@ -146,15 +153,10 @@ class NonlinearJoints:
 
     def for_joints(self, n: int) -> NonlinearJoints:
         """This model with every parameter as an array of shape (n,)."""
-        values = {
-            f.name: (
-                broadcast(getattr(self, f.name), n, f.name)
-                if f.name in PARAMETERS
-                else getattr(self, f.name)
-            )
-            for f in fields(self)
+        arrays: dict[str, Any] = {
+            name: broadcast(getattr(self, name), n, name) for name in PARAMETERS
         }
-        return NonlinearJoints(**values)
+        return replace(self, **arrays)
 
     # -- spring ----------------------------------------------------------------------------
 
