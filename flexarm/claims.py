@@ -2,8 +2,9 @@
 
 Qualitative words of the note need an operational reading; each is stated in the
 ``criterion`` of its claim, so the report can show exactly what "good tracking" meant.
-Quantitative claims agree when our number is within 20 % of the note's (the tolerance of
-the reproduction issue) or, for λ(0), equal to three significant figures.
+Overshoots agree when our number is within 20 % of the note's (the tolerance of the
+reproduction issue); λ(0) and the gain bounds, printed to three significant figures, agree
+when ours are equal to three significant figures.
 """
 
 from __future__ import annotations
@@ -127,13 +128,15 @@ def evaluate_claims(runs: Runs, lambda_zero: tuple[float, float]) -> list[Claim]
     kp_min = min(m("fuzzy", p).gain_extremes["Kp_min"] for p in ("nominal", "soft", "nonlinear"))
     kd_min = min(m("fuzzy", p).gain_extremes["Kd_min"] for p in ("nominal", "soft", "nonlinear"))
     claims.append(Claim(
-        "K_p bounded below by 5.19 in all runs (Figs. 8, 11, 14)", "5.19", f"{kp_min:.2f}",
-        "smallest K_p of the three runs within 20 % of 5.19", _within(kp_min, 5.19),
+        "K_p bounded below by 5.19 in all runs (Figs. 8, 11, 14)", "5.19", f"{kp_min:.3g}",
+        "smallest K_p of the three runs equal to 3 significant figures",
+        f"{kp_min:.3g}" == "5.19",
     ))
     claims.append(Claim(
         "K_d bounded below by 6.79 in all runs (Figs. 8, 11, 14; note: 0.0210 × 270 = 5.67)",
-        "6.79", f"{kd_min:.2f}",
-        "smallest K_d of the three runs within 20 % of 6.79", _within(kd_min, 6.79),
+        "6.79", f"{kd_min:.3g}",
+        "smallest K_d of the three runs equal to 3 significant figures",
+        f"{kd_min:.3g}" == "6.79",
     ))
     pd_n, pd_s, pd_nl = m("pd", "nominal"), m("pd", "soft"), m("pd", "nonlinear")
     claims.append(Claim(

@@ -19,7 +19,7 @@ import numpy as np
 from flexarm import figures
 from flexarm.claims import Claim, Runs, evaluate_claims
 from flexarm.controllers import Controller, FuzzyAdaptiveController
-from flexarm.errors import ExportError
+from flexarm.errors import ExportError, SimulationError
 from flexarm.fuzzy import adaptation_curve, adaptation_surface, build_note_schedule
 from flexarm.fuzzy import note_gain_schedule
 from flexarm.metrics import Metrics, evaluate
@@ -164,8 +164,11 @@ def _note_figures(out: Path, runs: Runs) -> None:
         )
 
 
-def _sensitivity(show: Callable[..., Iterable[object]]) -> list[tuple[str, str, Metrics]]:
-    """Fuzzy overshoot on the two linear plants under each variant of the unprinted details."""
+def _sensitivity(show: Callable[..., Iterable[object]]) -> list[tuple[str, str, Metrics | str]]:
+    """Fuzzy overshoot on the two linear plants under each variant of the unprinted details.
+
+    A variant whose run fails is a result too: its row carries the error message.
+    """
     jobs = [(v, p) for v in SENSITIVITY for p in ("nominal", "soft")]
     rows = []
     for variant, plant in show(jobs, len(jobs), "sensitivity study"):
@@ -177,13 +180,17 @@ def _sensitivity(show: Callable[..., Iterable[object]]) -> list[tuple[str, str, 
             controller = FuzzyAdaptiveController(
                 schedule=build_note_schedule(**variant.fuzzy_calibration)
             )
-        _, metrics = run_scenario(changed, controller=controller)
-        rows.append((variant.label, plant, metrics))
+        try:
+            _, metrics = run_scenario(changed, controller=controller)
+        except SimulationError as exc:
+            rows.append((variant.label, plant, str(exc)))
+        else:
+            rows.append((variant.label, plant, metrics))
     return rows
 
 
 def _write_report(
-    path: Path, claims: list[Claim], runs: Runs, study: list[tuple[str, str, Metrics]]
+    path: Path, claims: list[Claim], runs: Runs, study: list[tuple[str, str, Metrics | str]]
 ) -> None:
     lines = [
         "# Reproduction of the note's Section V",
@@ -217,6 +224,9 @@ def _write_report(
                   "| variant | plant | overshoot per corner [m] | RMS path error [m] | K_p min | K_d min |",
                   "|---|---|---|---|---|---|"]
         for label, plant, m in study:
+            if isinstance(m, str):
+                lines.append(f"| {label} | {plant} | failed: {m.split(': q =')[0]} | – | – | – |")
+                continue
             g = m.gain_extremes
             lines.append(
                 f"| {label} | {plant} | {', '.join(f'{o:.3f}' for o in m.overshoot_per_corner_m)} "

@@ -33,7 +33,7 @@ from flexarm.trajectory import Trajectory
 DEFAULT_RTOL = 1e-4
 DEFAULT_ATOL = 1e-6
 DEFAULT_SAMPLE_RATE = 100.0  # Hz
-_BLOW_UP = 1e8  # any state entry beyond this magnitude counts as divergence
+_BLOW_UP = 1e6  # any state entry beyond this magnitude (rad, rad/s, m, m/s) is divergence
 
 
 @dataclass(frozen=True)
