@@ -542,6 +542,8 @@ def _scene_html(
     shift = np.eye(4)
     shift[:3, 3] = -centre
     scene.set_transform(shift)
+    for helper in ("/Grid", "/Axes"):  # meshcat's floor grid and axes: at the world origin
+        vis[helper].set_property("position", (-centre).tolist())
 
     viz = mc.pinocchio_visualizer(model, None, visuals, data=data, visual_data=visual_data)
     viz.initViewer(viewer=scene)

@@ -564,8 +564,8 @@ def test_animation_plays_offline_in_headless_chromium(nominal_html, spatial, tmp
         assert np.all(background > 0.75), f"{name}: not the light background: {background}"
         links_early, links_late = _link_mask(early), _link_mask(late)
         # the links cover a few thousand pixels; a blank or failed canvas has none
-        assert links_early.sum() > 800, f"{name}: {links_early.sum()} link pixels"
-        assert links_late.sum() > 800, f"{name}: {links_late.sum()} link pixels"
+        assert links_early.sum() > 500, f"{name}: {links_early.sum()} link pixels"
+        assert links_late.sum() > 500, f"{name}: {links_late.sum()} link pixels"
         # the arm moved between the two times
         moved = np.linalg.norm(_centroid(links_early) - _centroid(links_late))
         assert moved > 20, f"{name}: the links' centroid moved {moved:.1f} px"

@@ -1,0 +1,59 @@
+"""`flexarm reproduce`: every file of the note's experiment, and the claims table."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from flexarm.cli import main
+from flexarm.errors import ExportError
+from flexarm.reproduce import CONTROLLERS, PLANTS, reproduce
+
+
+@pytest.fixture(scope="module")
+def reproduction(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce")
+    claims = reproduce(out, sensitivity=False)
+    return out, claims
+
+
+def test_every_run_and_figure_is_written(reproduction):
+    out, _ = reproduction
+    summary = json.loads((out / "summary.json").read_text())
+    assert sorted(summary) == sorted(f"{c}/{p}" for c in CONTROLLERS for p in PLANTS)
+    for c in CONTROLLERS:
+        for p in PLANTS:
+            folder = out / f"{c}-{p}"
+            assert json.loads((folder / "metrics.json").read_text()) == summary[f"{c}/{p}"]
+            assert (folder / "timeseries.csv").stat().st_size > 100_000
+    numbers = sorted(int(f.name[3:5]) for f in out.glob("fig*.png"))
+    assert numbers == list(range(2, 19))  # the note's Figs. 2-18
+    for f in out.glob("fig*.png"):
+        assert f.read_bytes()[:4] == b"\x89PNG"
+    assert not list(out.rglob(".*.tmp"))
+
+
+def test_report_lists_every_claim_with_a_verdict(reproduction):
+    out, claims = reproduction
+    report = (out / "report.md").read_text()
+    assert len(claims) == 17
+    for claim in claims:
+        assert claim.text in report
+    assert report.count("| agree |") + report.count("| **disagree** |") == len(claims)
+    assert "## All runs" in report
+
+
+def test_claims_that_rest_on_the_calibration_agree(reproduction):
+    _, claims = reproduction
+    by_text = {c.text.split(" (")[0]: c for c in claims}
+    assert by_text["λ1, λ2 at zero error"].agrees
+    assert by_text["λ3, λ4 at zero error"].agrees
+
+
+def test_existing_output_is_not_mixed(reproduction, capsys):
+    out, _ = reproduction
+    with pytest.raises(ExportError, match="exists and is not empty"):
+        reproduce(out, sensitivity=False)
+    assert main(["reproduce", "--out", str(out), "--no-sensitivity"]) == 2
+    assert "--overwrite" in capsys.readouterr().err
