@@ -15,8 +15,14 @@ from pathlib import Path
 import numpy as np
 from fuzzy_bench import bench_fuzzy
 
-from flexarm import FlexibleJointArm, FuzzyAdaptiveController, LinearJoints, load_arm, simulate
-from flexarm import square
+from flexarm import (
+    FlexibleJointArm,
+    FuzzyAdaptiveController,
+    LinearJoints,
+    load_arm,
+    simulate,
+    square,
+)
 
 
 def bench_nominal(repeat: int = 3) -> dict[str, float]:
@@ -28,8 +34,9 @@ def bench_nominal(repeat: int = 3) -> dict[str, float]:
         start = time.perf_counter()
         result = simulate(plant, FuzzyAdaptiveController(), square())
         walls.append(time.perf_counter() - start)
-    tight = simulate(plant, FuzzyAdaptiveController(), square(), rtol=1e-9, atol=1e-11,
-                     method="DOP853")
+    tight = simulate(
+        plant, FuzzyAdaptiveController(), square(), rtol=1e-9, atol=1e-11, method="DOP853"
+    )
     gap = float(np.max(np.linalg.norm(result.position - tight.position, axis=1)))
     wall = min(walls)
     return {
@@ -48,16 +55,24 @@ def main() -> None:
     args = parser.parse_args()
     fuzzy = bench_fuzzy()
     nominal = bench_nominal()
-    print(f"fuzzy step (4 lambdas): fast {fuzzy['fast_us']:.1f} us, literal "
-          f"{fuzzy['literal_us']:.0f} us -> {fuzzy['speedup']:.0f}x faster")
-    print(f"nominal 60 s fuzzy run: {nominal['nominal_wall_s']:.2f} s wall "
-          f"(real-time factor {nominal['nominal_realtime_factor']:.0f}), "
-          f"{nominal['nominal_rhs_evaluations']} evaluations "
-          f"(~{nominal['wall_per_evaluation_us']:.0f} us of wall each, sampling included); path within "
-          f"{nominal['path_gap_vs_tight_m'] * 1e3:.3f} mm of a rtol 1e-9 DOP853 run")
+    print(
+        f"fuzzy step (4 lambdas): fast {fuzzy['fast_us']:.1f} us, literal "
+        f"{fuzzy['literal_us']:.0f} us -> {fuzzy['speedup']:.0f}x faster"
+    )
+    print(
+        f"nominal 60 s fuzzy run: {nominal['nominal_wall_s']:.2f} s wall "
+        f"(real-time factor {nominal['nominal_realtime_factor']:.0f}), "
+        f"{nominal['nominal_rhs_evaluations']} evaluations "
+        f"(~{nominal['wall_per_evaluation_us']:.0f} us of wall each, sampling included); "
+        "path within "
+        f"{nominal['path_gap_vs_tight_m'] * 1e3:.3f} mm of a rtol 1e-9 DOP853 run"
+    )
     if args.json:
-        numbers = {"fuzzy_eval_us": fuzzy["fast_us"], "fuzzy_literal_us": fuzzy["literal_us"],
-                   **nominal}
+        numbers = {
+            "fuzzy_eval_us": fuzzy["fast_us"],
+            "fuzzy_literal_us": fuzzy["literal_us"],
+            **nominal,
+        }
         args.json.write_text(json.dumps(numbers, indent=2) + "\n")
 
 

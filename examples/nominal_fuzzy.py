@@ -1,4 +1,4 @@
-"""The note's nominal run: fuzzy adaptive controller on the k = 500 N·m/rad arm; writes metrics and a figure."""
+"""The note's nominal run: the fuzzy controller on the k = 500 N·m/rad arm, metrics and figure."""
 
 from __future__ import annotations
 

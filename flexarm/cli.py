@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import Any
 
 from flexarm.errors import FlexarmError, SimulationError
 from flexarm.scenario import CONTROLLERS, builtin_names, load_scenario
@@ -50,7 +51,9 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--controller", choices=CONTROLLERS, help="default: the scenario's")
     source = sim.add_mutually_exclusive_group()
     source.add_argument(
-        "--plant", choices=builtin_names(), default=None,
+        "--plant",
+        choices=builtin_names(),
+        default=None,
         help="a built-in scenario of the note (default: nominal)",
     )
     source.add_argument("--scenario", type=Path, help="a scenario TOML file (docs/scenarios.md)")
@@ -63,8 +66,11 @@ def _parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce", help="the note's 3 controllers x 3 plants, figures, report")
     rep.add_argument("--out", type=Path, required=True, help="output folder")
     rep.add_argument("--overwrite", action="store_true", help="replace an existing --out")
-    rep.add_argument("--no-sensitivity", action="store_true",
-                     help="skip the sensitivity study of the unprinted details")
+    rep.add_argument(
+        "--no-sensitivity",
+        action="store_true",
+        help="skip the sensitivity study of the unprinted details",
+    )
     rep.set_defaults(run=_reproduce)
 
     fz = sub.add_parser("fuzzy-export", help="write the note's fuzzy system and its surfaces")
@@ -90,7 +96,10 @@ def _simulate(args: argparse.Namespace) -> None:
     trajectory = scenario.build_trajectory()
     controller = scenario.build_controller()
     result = simulate(
-        plant, controller, trajectory, reference=scenario.build_reference(),
+        plant,
+        controller,
+        trajectory,
+        reference=scenario.build_reference(),
         **scenario.simulation_settings(),
     )
     metrics = evaluate(result, trajectory)
@@ -111,11 +120,12 @@ def _reproduce(args: argparse.Namespace) -> None:
 
     from flexarm.reproduce import reproduce
 
-    def progress(items, total, desc):  # type: ignore[no-untyped-def]
-        return tqdm(items, total=total, desc=desc, unit="run", file=sys.stderr)
+    def progress(jobs: Sequence[Any], desc: str) -> Iterable[Any]:
+        return tqdm(jobs, desc=desc, unit="run", file=sys.stderr)
 
-    claims = reproduce(args.out, overwrite=args.overwrite, sensitivity=not args.no_sensitivity,
-                       progress=progress)
+    claims = reproduce(
+        args.out, overwrite=args.overwrite, sensitivity=not args.no_sensitivity, progress=progress
+    )
     agree = sum(c.agrees for c in claims)
     print(f"{agree} of {len(claims)} claims of the note agree -> {args.out / 'report.md'}")
 

@@ -1,6 +1,7 @@
-"""Figures in the style of the note: membership sets (Figs. 2-4), the adaptation surface and
-curve (Figs. 5-6), paths (Figs. 7, 10, 13, 16-18), gains (Figs. 8, 11, 14) and torques
-(Figs. 9, 12, 15).
+"""Figures in the style of the note, Figs. 2-18.
+
+Membership sets (Figs. 2-4), the adaptation surface and curve (Figs. 5-6), paths (Figs. 7,
+10, 13, 16-18), gains (Figs. 8, 11, 14) and torques (Figs. 9, 12, 15).
 
 matplotlib is imported here only, with the non-interactive Agg backend, so the rest of the
 library works without it and without a display. Every figure is written atomically.

@@ -9,7 +9,7 @@ the sensitivity study of the details the note does not print.
 from __future__ import annotations
 
 import shutil
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,8 +20,12 @@ from flexarm import figures
 from flexarm.claims import Claim, Runs, evaluate_claims
 from flexarm.controllers import Controller, FuzzyAdaptiveController
 from flexarm.errors import ExportError, SimulationError
-from flexarm.fuzzy import adaptation_curve, adaptation_surface, build_note_schedule
-from flexarm.fuzzy import note_gain_schedule
+from flexarm.fuzzy import (
+    adaptation_curve,
+    adaptation_surface,
+    build_note_schedule,
+    note_gain_schedule,
+)
 from flexarm.metrics import Metrics, evaluate
 from flexarm.results import atomic_path, write_json, write_timeseries
 from flexarm.scenario import Scenario, load_scenario
@@ -32,6 +36,7 @@ PLANTS = ("nominal", "soft", "nonlinear")
 _PLANT_FIGURES = {"nominal": (7, 8, 9, 16), "soft": (10, 11, 12, 17), "nonlinear": (13, 14, 15, 18)}
 _CORNER = np.array([6.3, 6.3])  # the first direction change, zoomed in the path figures
 _ROD = "../urdf/two_link_planar_rod.urdf"  # relative to flexarm/scenarios/
+Progress = Callable[[Sequence[Any], str], Iterable[Any]]
 
 
 @dataclass(frozen=True)
@@ -58,14 +63,22 @@ SENSITIVITY = (
     Variant(
         "lab sets: σ = 1/12 everywhere, plain-sum areas",
         {},
-        {"input_sigma": 1 / 12, "position_output_sigma": 1 / 12,
-         "velocity_output_sigma": 1 / 12, "area_rule": "sum"},
+        {
+            "input_sigma": 1 / 12,
+            "position_output_sigma": 1 / 12,
+            "velocity_output_sigma": 1 / 12,
+            "area_rule": "sum",
+        },
     ),
     Variant(
         "printed reference model and lab sets",
         {"reference": {"form": "printed"}},
-        {"input_sigma": 1 / 12, "position_output_sigma": 1 / 12,
-         "velocity_output_sigma": 1 / 12, "area_rule": "sum"},
+        {
+            "input_sigma": 1 / 12,
+            "position_output_sigma": 1 / 12,
+            "velocity_output_sigma": 1 / 12,
+            "area_rule": "sum",
+        },
     ),
     Variant(
         "printed reference model and uniform rods",
@@ -81,8 +94,11 @@ def run_scenario(
     """Simulate a scenario (optionally with another controller) and evaluate it."""
     trajectory = scenario.build_trajectory()
     result = simulate(
-        scenario.build_plant(), controller or scenario.build_controller(), trajectory,
-        reference=scenario.build_reference(), **scenario.simulation_settings(),
+        scenario.build_plant(),
+        controller or scenario.build_controller(),
+        trajectory,
+        reference=scenario.build_reference(),
+        **scenario.simulation_settings(),
     )
     return result, evaluate(result, trajectory)
 
@@ -91,7 +107,7 @@ def reproduce(
     out: Path,
     overwrite: bool = False,
     sensitivity: bool = True,
-    progress: Callable[[Iterable[object], int, str], Iterable[object]] | None = None,
+    progress: Progress | None = None,
 ) -> list[Claim]:
     """Run the note's experiment and write everything to ``out``; returns the claims.
 
@@ -99,17 +115,17 @@ def reproduce(
         out: output folder; it must not exist (or be empty) unless ``overwrite``.
         overwrite: replace an existing output folder.
         sensitivity: also run the sensitivity study of the unprinted details.
-        progress: wraps an iterable to show progress (``tqdm``-like: iterable, total,
-            description); ``None`` shows nothing.
+        progress: wraps a list of jobs to show progress (given the jobs and a
+            description, e.g. a ``tqdm`` bar); ``None`` shows nothing.
 
     Raises:
         ExportError: ``out`` exists and is not empty (and ``overwrite`` is false).
     """
     _prepare(out, overwrite)
-    show = progress or (lambda it, total, desc: it)
+    show: Progress = progress or (lambda jobs, desc: jobs)
     runs: dict[tuple[str, str], tuple[SimulationResult, Metrics]] = {}
     jobs = [(c, p) for p in PLANTS for c in CONTROLLERS]
-    for controller, plant in show(jobs, len(jobs), "note's runs"):
+    for controller, plant in show(jobs, "note's runs"):
         scenario = load_scenario(plant).with_controller(controller)
         result, metrics = run_scenario(scenario)
         runs[(controller, plant)] = (result, metrics)
@@ -137,41 +153,74 @@ def _prepare(out: Path, overwrite: bool) -> None:
 def _note_figures(out: Path, runs: Runs) -> None:
     schedule = note_gain_schedule()
     pos, vel = schedule.position_system, schedule.velocity_system
-    figures.plot_membership(pos.input_sets[0], (-1.0, 1.0), out / "fig02_input_sets.png",
-                            "Fig. 2: input membership functions, u1..u4", "normalised input u [-]")
-    figures.plot_membership(pos.output_sets, (0.0, 1.0), out / "fig03_output_sets_lambda12.png",
-                            "Fig. 3: output membership functions, λ1 and λ2", "λ1, λ2 [-]")
-    figures.plot_membership(vel.output_sets, (0.0, 1.0), out / "fig04_output_sets_lambda34.png",
-                            "Fig. 4: output membership functions, λ3 and λ4", "λ3, λ4 [-]")
-    figures.plot_surface(*adaptation_surface(schedule, 61), out / "fig05_adaptation_surface.png",
-                         "Fig. 5: nonlinear adaptation surface for λ1 and λ2")
-    figures.plot_curve(*adaptation_curve(schedule, 401), out / "fig06_adaptation_curve.png",
-                       "Fig. 6: nonlinear adaptation curve for λ3 and λ4")
+    figures.plot_membership(
+        pos.input_sets[0],
+        (-1.0, 1.0),
+        out / "fig02_input_sets.png",
+        "Fig. 2: input membership functions, u1..u4",
+        "normalised input u [-]",
+    )
+    figures.plot_membership(
+        pos.output_sets,
+        (0.0, 1.0),
+        out / "fig03_output_sets_lambda12.png",
+        "Fig. 3: output membership functions, λ1 and λ2",
+        "λ1, λ2 [-]",
+    )
+    figures.plot_membership(
+        vel.output_sets,
+        (0.0, 1.0),
+        out / "fig04_output_sets_lambda34.png",
+        "Fig. 4: output membership functions, λ3 and λ4",
+        "λ3, λ4 [-]",
+    )
+    figures.plot_surface(
+        *adaptation_surface(schedule, 61),
+        out / "fig05_adaptation_surface.png",
+        "Fig. 5: nonlinear adaptation surface for λ1 and λ2",
+    )
+    figures.plot_curve(
+        *adaptation_curve(schedule, 401),
+        out / "fig06_adaptation_curve.png",
+        "Fig. 6: nonlinear adaptation curve for λ3 and λ4",
+    )
     for plant, (f_path, f_gain, f_tau, f_base) in _PLANT_FIGURES.items():
         fuzzy = runs[("fuzzy", plant)][0]
-        figures.plot_paths([("fuzzy adaptive", fuzzy)], out / f"fig{f_path:02d}_tracking_{plant}.png",
-                           f"Fig. {f_path}: trajectory tracking, fuzzy controller, {plant} plant",
-                           _CORNER)
-        figures.plot_gains(fuzzy, out / f"fig{f_gain:02d}_gains_{plant}.png",
-                           f"Fig. {f_gain}: control gain adaptation history, {plant} plant")
-        figures.plot_torques(fuzzy, out / f"fig{f_tau:02d}_torque_{plant}.png",
-                             f"Fig. {f_tau}: control input torque, fuzzy controller, {plant} plant")
         figures.plot_paths(
-            [("PD (Tomei)", runs[("pd", plant)][0]), ("indirect adaptive (Spong)",
-                                                      runs[("spong", plant)][0])],
+            [("fuzzy adaptive", fuzzy)],
+            out / f"fig{f_path:02d}_tracking_{plant}.png",
+            f"Fig. {f_path}: trajectory tracking, fuzzy controller, {plant} plant",
+            _CORNER,
+        )
+        figures.plot_gains(
+            fuzzy,
+            out / f"fig{f_gain:02d}_gains_{plant}.png",
+            f"Fig. {f_gain}: control gain adaptation history, {plant} plant",
+        )
+        figures.plot_torques(
+            fuzzy,
+            out / f"fig{f_tau:02d}_torque_{plant}.png",
+            f"Fig. {f_tau}: control input torque, fuzzy controller, {plant} plant",
+        )
+        figures.plot_paths(
+            [
+                ("PD (Tomei)", runs[("pd", plant)][0]),
+                ("indirect adaptive (Spong)", runs[("spong", plant)][0]),
+            ],
             out / f"fig{f_base:02d}_baselines_{plant}.png",
-            f"Fig. {f_base}: PD and indirect adaptive controllers, {plant} plant", _CORNER,
+            f"Fig. {f_base}: PD and indirect adaptive controllers, {plant} plant",
+            _CORNER,
         )
 
 
-def _sensitivity(show: Callable[..., Iterable[object]]) -> list[tuple[str, str, Metrics | str]]:
+def _sensitivity(show: Progress) -> list[tuple[str, str, Metrics | str]]:
     """Fuzzy overshoot on the two linear plants under each variant of the unprinted details.
 
     A variant whose run fails is a result too: its row carries the error message.
     """
     jobs = [(v, p) for v in SENSITIVITY for p in ("nominal", "soft")]
-    rows = []
-    for variant, plant in show(jobs, len(jobs), "sensitivity study"):
+    rows: list[tuple[str, str, Metrics | str]] = []
+    for variant, plant in show(jobs, "sensitivity study"):
         changed = load_scenario(plant)
         for section, values in variant.changes.items():
             changed = changed.with_values(section, **values)
@@ -201,37 +250,56 @@ def _write_report(
         "| claim | note | ours | criterion | verdict |",
         "|---|---|---|---|---|",
     ]
-    for c in claims:
-        verdict = "agree" if c.agrees else "**disagree**"
-        lines.append(f"| {c.text} | {c.note} | {c.ours} | {c.criterion} | {verdict} |")
+    for claim in claims:
+        verdict = "agree" if claim.agrees else "**disagree**"
+        cells = (claim.text, claim.note, claim.ours, claim.criterion, verdict)
+        lines.append("| " + " | ".join(cell.replace("|", "\\|") for cell in cells) + " |")
     agree = sum(c.agrees for c in claims)
-    lines += ["", f"{agree} of {len(claims)} claims agree.", "", "## All runs", "",
-              "| run | overshoot per corner [m] | RMS path error [m] | max path error [m] | "
-              "max |τ| [N·m] | K_p range | K_d range | evaluations | wall [s] |",
-              "|---|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        f"{agree} of {len(claims)} claims agree.",
+        "",
+        "## All runs",
+        "",
+        "| run | overshoot per corner [m] | RMS path error [m] | max path error [m] | "
+        "max abs τ [N·m] | K_p range | K_d range | evaluations | wall [s] |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for (c, p), (_, m) in runs.items():
         g = m.gain_extremes
         kp = f"{g['Kp_min']:.2f}–{g['Kp_max']:.2f}" if g else "–"
         kd = f"{g['Kd_min']:.2f}–{g['Kd_max']:.2f}" if g else "–"
         lines.append(
-            f"| {c}/{p} | {', '.join(f'{o:.3f}' for o in m.overshoot_per_corner_m)} | "
+            f"| {c}/{p} | {_overshoots(m)} | "
             f"{m.rms_path_error_m:.4f} | {m.max_path_error_m:.4f} | {m.max_abs_torque_Nm:.1f} | "
             f"{kp} | {kd} | {m.rhs_evaluations} | {m.wall_time_s:.2f} |"
         )
     if study:
-        lines += ["", "## Sensitivity of the fuzzy overshoot to the unprinted details", "",
-                  "The note's numbers: 0.089 m (nominal), 0.108 m (soft).", "",
-                  "| variant | plant | overshoot per corner [m] | RMS path error [m] | K_p min | K_d min |",
-                  "|---|---|---|---|---|---|"]
-        for label, plant, m in study:
-            if isinstance(m, str):
-                lines.append(f"| {label} | {plant} | failed: {m.split(': q =')[0]} | – | – | – |")
+        lines += [
+            "",
+            "## Sensitivity of the fuzzy overshoot to the unprinted details",
+            "",
+            "The note's numbers: 0.089 m (nominal), 0.108 m (soft).",
+            "",
+            "| variant | plant | overshoot per corner [m] | RMS path error [m] | "
+            "K_p min | K_d min |",
+            "|---|---|---|---|---|---|",
+        ]
+        for label, plant, outcome in study:
+            if isinstance(outcome, str):
+                failure = outcome.split(": q =")[0]
+                lines.append(f"| {label} | {plant} | failed: {failure} | – | – | – |")
                 continue
-            g = m.gain_extremes
+            g = outcome.gain_extremes
             lines.append(
-                f"| {label} | {plant} | {', '.join(f'{o:.3f}' for o in m.overshoot_per_corner_m)} "
-                f"| {m.rms_path_error_m:.4f} | {g['Kp_min']:.2f} | {g['Kd_min']:.2f} |"
+                f"| {label} | {plant} | {_overshoots(outcome)} | {outcome.rms_path_error_m:.4f} "
+                f"| {g['Kp_min']:.2f} | {g['Kd_min']:.2f} |"
             )
     lines += ["", "Discussion: see docs/reproduction.md.", ""]
     with atomic_path(path) as tmp:
         tmp.write_text("\n".join(lines), encoding="utf-8")
+
+
+def _overshoots(metrics: Metrics) -> str:
+    """The per-corner overshoots of a run, for a table cell [m]."""
+    return ", ".join(f"{o:.3f}" for o in metrics.overshoot_per_corner_m)

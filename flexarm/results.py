@@ -55,7 +55,10 @@ def timeseries_columns(result: SimulationResult) -> dict[str, np.ndarray]:
     """
     cols: dict[str, np.ndarray] = {"t": result.t}
     for name, arr in (
-        ("q", result.q), ("dq", result.dq), ("qm", result.qm), ("dqm", result.dqm),
+        ("q", result.q),
+        ("dq", result.dq),
+        ("qm", result.qm),
+        ("dqm", result.dqm),
         ("tau", result.tau),
     ):
         for j in range(arr.shape[1]):

@@ -270,7 +270,8 @@ def _validate(data: Mapping[str, Any], where: str) -> None:
                 raise ScenarioError(f"{where}: [{key}] must be a table, got {value!r}")
             _validate_section(key, value, where)
         elif key in _SCHEMA[""]:
-            _check_value(key, *_SCHEMA[""][key], value, where)
+            kind, rule = _SCHEMA[""][key]
+            _check_value(key, kind, rule, value, where)
         else:
             sections = ", ".join(f"[{s}]" for s in _SCHEMA if s)
             raise ScenarioError(f"{where}: unknown key {key!r}; sections are {sections}")
@@ -302,7 +303,8 @@ def _validate_section(section: str, values: Mapping[str, Any], where: str) -> No
             raise ScenarioError(
                 f"{where}: unknown key {section}.{key}; allowed: {', '.join(allowed)}"
             )
-        _check_value(f"{section}.{key}" if section else key, *allowed[key], value, where)
+        kind, rule = allowed[key]
+        _check_value(f"{section}.{key}", kind, rule, value, where)
 
 
 def _tuples(values: Mapping[str, Any]) -> dict[str, Any]:
@@ -315,6 +317,7 @@ def _is_number(value: Any) -> bool:
 
 
 def _check_value(dotted: str, kind: str, rule: str, value: Any, where: str) -> None:
+    numbers: list[Any]
     if kind == "bool":
         ok, numbers = isinstance(value, bool), []
     elif kind == "str":

@@ -199,8 +199,16 @@ class _ClosedLoop:
         p_d, v_d = self.desired(t)
         dx_ref = self.A @ x_ref + self.B @ np.concatenate([p_d, v_d])
         return Observation(
-            t=t, q=q, dq=dq, qm=qm, dqm=dqm, arm=self.plant.arm.terms(q, dq),
-            y_ref=x_ref, dy_ref=dx_ref, p_d=p_d, v_d=v_d,
+            t=t,
+            q=q,
+            dq=dq,
+            qm=qm,
+            dqm=dqm,
+            arm=self.plant.arm.terms(q, dq),
+            y_ref=x_ref,
+            dy_ref=dx_ref,
+            p_d=p_d,
+            v_d=v_d,
         )
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -250,16 +258,30 @@ def _sample(loop: _ClosedLoop, t: np.ndarray, X: np.ndarray) -> SimulationResult
         obs = loop.observe(float(t[i]), x_plant, x_ref)
         tau[i], logs[i] = controller.torque_and_log(obs, z)
         y[i] = obs.y
-    x_plant, x_ref, z = (X[:, : loop.n_plant], X[:, loop.n_plant : loop.n_plant + loop.n_ref],
-                         X[:, loop.n_plant + loop.n_ref :])
+    x_plant, x_ref, z = (
+        X[:, : loop.n_plant],
+        X[:, loop.n_plant : loop.n_plant + loop.n_ref],
+        X[:, loop.n_plant + loop.n_ref :],
+    )
     q, dq, qm, dqm = plant.split(x_plant)
     p_d, v_d = loop.desired.sample(t)
     return SimulationResult(
-        t=t, q=q.copy(), dq=dq.copy(), qm=qm.copy(), dqm=dqm.copy(), tau=tau, y=y,
-        y_ref=x_ref.copy(), p_d=p_d, v_d=v_d, z=z.copy(),
+        t=t,
+        q=q.copy(),
+        dq=dq.copy(),
+        qm=qm.copy(),
+        dqm=dqm.copy(),
+        tau=tau,
+        y=y,
+        y_ref=x_ref.copy(),
+        p_d=p_d,
+        v_d=v_d,
+        z=z.copy(),
         logs=MappingProxyType({name: logs[:, j].copy() for j, name in enumerate(names)}),
-        task_names=plant.arm.task.names, controller=controller.name,
-        wall_time_s=0.0, rhs_evaluations=loop.evaluations,
+        task_names=plant.arm.task.names,
+        controller=controller.name,
+        wall_time_s=0.0,
+        rhs_evaluations=loop.evaluations,
     )
 
 

@@ -15,21 +15,71 @@ from flexarm.cli import main
 from flexarm.errors import ScenarioError
 from flexarm.scenario import Scenario, builtin_names, load_scenario
 
-EXPECTED_COLUMNS = (
-    ["t", "q1", "q2", "dq1", "dq2", "qm1", "qm2", "dqm1", "dqm2", "tau1", "tau2",
-     "x", "y", "vx", "vy", "x_ref", "y_ref", "vx_ref", "vy_ref", "x_d", "y_d",
-     "lambda1", "lambda2", "lambda3", "lambda4", "Kp1", "Kp2", "Kd1", "Kd2"]
-)
+EXPECTED_COLUMNS = [
+    "t",
+    "q1",
+    "q2",
+    "dq1",
+    "dq2",
+    "qm1",
+    "qm2",
+    "dqm1",
+    "dqm2",
+    "tau1",
+    "tau2",
+    "x",
+    "y",
+    "vx",
+    "vy",
+    "x_ref",
+    "y_ref",
+    "vx_ref",
+    "vy_ref",
+    "x_d",
+    "y_d",
+    "lambda1",
+    "lambda2",
+    "lambda3",
+    "lambda4",
+    "Kp1",
+    "Kp2",
+    "Kd1",
+    "Kd2",
+]
 
 
 def test_simulate_writes_metrics_timeseries_and_figure(tmp_path, capsys):
     out = tmp_path / "run"
-    assert main(["simulate", "--controller", "fuzzy", "--plant", "soft", "--duration", "16",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--controller",
+                "fuzzy",
+                "--plant",
+                "soft",
+                "--duration",
+                "16",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     metrics = json.loads((out / "metrics.json").read_text())
-    for key in ("overshoot_m", "overshoot_per_corner_m", "rms_path_error_m", "max_path_error_m",
-                "max_abs_torque_Nm", "wall_time_s", "rhs_evaluations", "Kp_min", "Kp_max",
-                "Kd_min", "Kd_max"):
+    for key in (
+        "overshoot_m",
+        "overshoot_per_corner_m",
+        "rms_path_error_m",
+        "max_path_error_m",
+        "max_abs_torque_Nm",
+        "wall_time_s",
+        "rhs_evaluations",
+        "Kp_min",
+        "Kp_max",
+        "Kd_min",
+        "Kd_max",
+    ):
         assert key in metrics
     assert len(metrics["overshoot_per_corner_m"]) == 1  # one corner (15 s) in 16 s
     with open(out / "timeseries.csv") as f:
@@ -56,7 +106,11 @@ def test_fuzzy_export_is_the_definition_the_controller_runs(tmp_path):
     assert main(["fuzzy-export", "--out", str(tmp_path)]) == 0
     data = json.loads((tmp_path / "fuzzy.json").read_text())
     assert sorted(k for k in data if k.startswith("lambda")) == [
-        "lambda1", "lambda2", "lambda3", "lambda4"]
+        "lambda1",
+        "lambda2",
+        "lambda3",
+        "lambda4",
+    ]
     assert len(data["lambda1"]["rules"]) == 81 and len(data["lambda3"]["rules"]) == 9
     assert data["lambda1"]["output_gain"] == 100 and data["lambda3"]["output_gain"] == 270
     assert data["lambda1"]["input_gains"] == [1.5, 0.1]
@@ -71,8 +125,9 @@ def test_fuzzy_export_is_the_definition_the_controller_runs(tmp_path):
 def test_scenario_may_use_an_exported_fuzzy_system(tmp_path):
     assert main(["fuzzy-export", "--out", str(tmp_path)]) == 0
     scenario = tmp_path / "s.toml"
-    scenario.write_text('[controller]\nkind = "fuzzy"\nfuzzy = "fuzzy.json"\n'
-                        "[simulation]\nduration = 2.0\n")
+    scenario.write_text(
+        '[controller]\nkind = "fuzzy"\nfuzzy = "fuzzy.json"\n[simulation]\nduration = 2.0\n'
+    )
     assert main(["simulate", "--scenario", str(scenario), "--out", str(tmp_path / "o")]) == 0
 
 
@@ -86,26 +141,26 @@ BAD_SCENARIOS = [
     ("[joints]\nstiffness = -5.0\n", "joints.stiffness must be > 0, got -5"),
     ("[joints]\nstiffness = nan\n", "joints.stiffness must be finite"),
     ("[joints]\nstiffnes = 5.0\n", "unknown key joints.stiffnes; allowed: model, stiffness"),
-    ("[joints]\nmodel = \"rubber\"\n", "joints.model must be one of linear, nonlinear"),
+    ('[joints]\nmodel = "rubber"\n', "joints.model must be one of linear, nonlinear"),
     ("[joints]\nstiffness = [500.0, 500.0, 500.0]\n", "expected a scalar or 2 values, got 3"),
-    ("[joints]\nmotor_inertia = \"heavy\"\n", "joints.motor_inertia must be a number or a list"),
-    ("[arm]\nurdf = \"missing.urdf\"\n", "URDF file not found"),
-    ("[trajectory]\nkind = \"circle\"\n", "trajectory.radius is required for a circle"),
+    ('[joints]\nmotor_inertia = "heavy"\n', "joints.motor_inertia must be a number or a list"),
+    ('[arm]\nurdf = "missing.urdf"\n', "URDF file not found"),
+    ('[trajectory]\nkind = "circle"\n', "trajectory.radius is required for a circle"),
     ("[trajectory]\ncenter = [1.0]\n", r"trajectory.center must be \[x, y\] in m"),
     ("[trajectory]\nduration = 0\n", "trajectory.duration must be > 0"),
-    ("[reference]\nform = \"book\"\n", "reference.form must be one of standard, printed"),
-    ("[controller]\nkind = \"lqr\"\n", "controller.kind must be one of fuzzy, pd, spong, passive"),
+    ('[reference]\nform = "book"\n', "reference.form must be one of standard, printed"),
+    ('[controller]\nkind = "lqr"\n', "controller.kind must be one of fuzzy, pd, spong, passive"),
     ("[controller]\nfast_gain = -1.0\n", "controller.fast_gain must be >= 0"),
     ("[simulation]\nrtol = 0.0\n", "simulation.rtol must be > 0"),
-    ("[simulation]\nmethod = \"Euler\"\n", "simulation.method must be one of"),
+    ('[simulation]\nmethod = "Euler"\n', "simulation.method must be one of"),
     ("[simulation]\nduration = true\n", "simulation.duration must be a number"),
-    ("colour = \"red\"\n", "unknown key 'colour'"),
-    ("[joints]\nmodel = \"nonlinear\"\nfriction = 1\n", "joints.friction must be true or false"),
-    ("[joints]\nmodel = \"nonlinear\"\nwindup_stiffness = 900.0\n", "windup_stiffness"),
-    ("[joints]\nmodel = \"linear\"\nfriction = true\n", "unknown key joints.friction"),
-    ("[controller]\nkind = \"pd\"\nkp = -1.0\n", "controller.kp must be > 0"),
-    ("[controller]\nkind = \"pd\"\nfast_gain = 3.0\n", "unknown key controller.fast_gain"),
-    ("[controller]\nkind = \"spong\"\nadaptive = \"yes\"\n", "controller.adaptive must be true"),
+    ('colour = "red"\n', "unknown key 'colour'"),
+    ('[joints]\nmodel = "nonlinear"\nfriction = 1\n', "joints.friction must be true or false"),
+    ('[joints]\nmodel = "nonlinear"\nwindup_stiffness = 900.0\n', "windup_stiffness"),
+    ('[joints]\nmodel = "linear"\nfriction = true\n', "unknown key joints.friction"),
+    ('[controller]\nkind = "pd"\nkp = -1.0\n', "controller.kp must be > 0"),
+    ('[controller]\nkind = "pd"\nfast_gain = 3.0\n', "unknown key controller.fast_gain"),
+    ('[controller]\nkind = "spong"\nadaptive = "yes"\n', "controller.adaptive must be true"),
     ("joints = 5\n", r"\[joints\] must be a table"),
     ("[joints\n", "invalid TOML"),
 ]
@@ -115,8 +170,9 @@ BAD_SCENARIOS = [
 def test_bad_scenario_files(tmp_path, capsys, text, message):
     path = tmp_path / "bad.toml"
     path.write_text(text)
-    code = main(["simulate", "--scenario", str(path), "--duration", "0.1", "--out",
-                 str(tmp_path / "o")])
+    code = main(
+        ["simulate", "--scenario", str(path), "--duration", "0.1", "--out", str(tmp_path / "o")]
+    )
     err = capsys.readouterr().err
     assert code == 2
     assert err.startswith("error: ")
@@ -144,8 +200,19 @@ def test_console_script_runs_without_traceback(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[joints]\nstiffness = -1.0\n")
     proc = subprocess.run(
-        [sys.executable, "-m", "flexarm.cli", "simulate", "--scenario", str(bad), "--out",
-         str(tmp_path / "o")], capture_output=True, text=True, check=False,
+        [
+            sys.executable,
+            "-m",
+            "flexarm.cli",
+            "simulate",
+            "--scenario",
+            str(bad),
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert proc.returncode == 2
     assert proc.stderr.startswith("error:") and "Traceback" not in proc.stderr

@@ -15,10 +15,22 @@ def fake_result(t, position, logs=None):
     n = t.size
     zeros = np.zeros((n, 2))
     return SimulationResult(
-        t=t, q=zeros, dq=zeros, qm=zeros, dqm=zeros, tau=np.ones((n, 2)) * [3.0, -4.0],
-        y=np.hstack([position, zeros]), y_ref=np.zeros((n, 4)), p_d=position, v_d=zeros,
-        z=np.zeros((n, 0)), logs=MappingProxyType(logs or {}), task_names=("x", "y"),
-        controller="test", wall_time_s=0.5, rhs_evaluations=10,
+        t=t,
+        q=zeros,
+        dq=zeros,
+        qm=zeros,
+        dqm=zeros,
+        tau=np.ones((n, 2)) * [3.0, -4.0],
+        y=np.hstack([position, zeros]),
+        y_ref=np.zeros((n, 4)),
+        p_d=position,
+        v_d=zeros,
+        z=np.zeros((n, 0)),
+        logs=MappingProxyType(logs or {}),
+        task_names=("x", "y"),
+        controller="test",
+        wall_time_s=0.5,
+        rhs_evaluations=10,
     )
 
 
@@ -56,11 +68,22 @@ def test_overshoot_is_excursion_beyond_the_new_edge():
 def test_gain_extremes_and_json():
     sq = square()
     t = np.linspace(0, 20, 201)
-    logs = {"Kp1": np.linspace(5, 7, 201), "Kp2": np.full(201, 4.0), "Kd1": np.full(201, 6.0),
-            "lambda1": np.zeros(201)}
+    logs = {
+        "Kp1": np.linspace(5, 7, 201),
+        "Kp2": np.full(201, 4.0),
+        "Kd1": np.full(201, 6.0),
+        "lambda1": np.zeros(201),
+    }
     d = evaluate(fake_result(t, sq.sample(t)[0], logs), sq).to_dict()
     assert (d["Kp_min"], d["Kp_max"], d["Kd_min"], d["Kd_max"]) == (4.0, 7.0, 6.0, 6.0)
-    for key in ("overshoot_m", "overshoot_per_corner_m", "rms_path_error_m", "max_path_error_m",
-                "max_abs_torque_Nm", "wall_time_s", "rhs_evaluations"):
+    for key in (
+        "overshoot_m",
+        "overshoot_per_corner_m",
+        "rms_path_error_m",
+        "max_path_error_m",
+        "max_abs_torque_Nm",
+        "wall_time_s",
+        "rhs_evaluations",
+    ):
         assert key in d
     assert d["corner_times_s"] == [15.0]

@@ -13,8 +13,16 @@ from flexarm.errors import JointModelError
 def test_unforced_undamped_plant_conserves_energy(nominal):
     q0 = np.array([0.3, -0.8])
     result = simulate(
-        nominal, PassiveController(), None, duration=5.0, q0=q0, dq0=np.array([0.4, -0.3]),
-        qm0=q0 + np.array([0.05, -0.02]), dqm0=np.array([-0.2, 0.6]), rtol=1e-10, atol=1e-12,
+        nominal,
+        PassiveController(),
+        None,
+        duration=5.0,
+        q0=q0,
+        dq0=np.array([0.4, -0.3]),
+        qm0=q0 + np.array([0.05, -0.02]),
+        dqm0=np.array([-0.2, 0.6]),
+        rtol=1e-10,
+        atol=1e-12,
     )
     states = np.hstack([result.q, result.dq, result.qm, result.dqm])
     energy = np.array([nominal.energy(x) for x in states])
@@ -25,8 +33,9 @@ def test_unforced_undamped_plant_conserves_energy(nominal):
 
 def test_springs_exchange_energy_between_motor_and_link(nominal):
     q0 = np.zeros(2)
-    result = simulate(nominal, PassiveController(), None, duration=1.0, q0=q0, qm0=q0 + 0.1,
-                      rtol=1e-9, atol=1e-11)
+    result = simulate(
+        nominal, PassiveController(), None, duration=1.0, q0=q0, qm0=q0 + 0.1, rtol=1e-9, atol=1e-11
+    )
     assert np.max(np.abs(result.dq)) > 0.01  # the loaded springs set the links moving
     assert np.max(np.abs(result.dqm)) > 0.1
 
@@ -40,8 +49,9 @@ def test_derivative_is_eqs_1_and_2(nominal, rng):
         M, C = arm.mass_matrix(q), arm.coriolis_matrix(q, dq)
         ddq = np.linalg.solve(M, 500.0 * (qm - q) - C @ dq)
         ddqm = tau - 500.0 * (qm - q)
-        np.testing.assert_allclose(nominal.derivative(x, tau), np.concatenate([dq, ddq, dqm, ddqm]),
-                                   atol=1e-10)
+        np.testing.assert_allclose(
+            nominal.derivative(x, tau), np.concatenate([dq, ddq, dqm, ddqm]), atol=1e-10
+        )
 
 
 def rigid_response(arm, jm, tau, q0, duration):
@@ -52,8 +62,14 @@ def rigid_response(arm, jm, tau, q0, duration):
         acc = np.linalg.solve(arm.mass_matrix(q) + np.diag(jm), tau - arm.nonlinear_effects(q, dq))
         return np.concatenate([dq, acc])
 
-    sol = solve_ivp(rhs, (0, duration), np.concatenate([q0, np.zeros(2)]), rtol=1e-10, atol=1e-12,
-                    dense_output=True)
+    sol = solve_ivp(
+        rhs,
+        (0, duration),
+        np.concatenate([q0, np.zeros(2)]),
+        rtol=1e-10,
+        atol=1e-12,
+        dense_output=True,
+    )
     return sol.sol
 
 
@@ -68,8 +84,17 @@ def test_very_stiff_springs_recover_the_rigid_arm(arm):
     errors = []
     for k in (1e4, 1e6):
         plant = FlexibleJointArm(arm, LinearJoints(k, 1.0))
-        result = simulate(plant, ConstantTorque(), None, duration=2.0, q0=q0, rtol=1e-10,
-                          atol=1e-12, method="DOP853", sample_rate=20)
+        result = simulate(
+            plant,
+            ConstantTorque(),
+            None,
+            duration=2.0,
+            q0=q0,
+            rtol=1e-10,
+            atol=1e-12,
+            method="DOP853",
+            sample_rate=20,
+        )
         errors.append(np.max(np.abs(result.q - rigid(result.t)[:2].T)))
     # the deflection needed to carry the torque is τ/k, so the error shrinks like 1/k
     assert errors[1] < 1e-4

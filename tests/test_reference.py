@@ -24,8 +24,9 @@ def test_printed_form_is_eq_9_as_printed():
 def step_response(model, t):
     A, B = model.matrices(1)
     u = np.array([1.0, 0.0])  # unit step of the desired position, zero desired velocity
-    sol = solve_ivp(lambda _, x: A @ x + B @ u, (0, t[-1]), np.zeros(2), t_eval=t, rtol=1e-10,
-                    atol=1e-12)
+    sol = solve_ivp(
+        lambda _, x: A @ x + B @ u, (0, t[-1]), np.zeros(2), t_eval=t, rtol=1e-10, atol=1e-12
+    )
     return sol.y
 
 
@@ -33,7 +34,9 @@ def test_standard_form_step_response_is_second_order():
     t = np.linspace(0, 3, 30001)
     p, v = step_response(ReferenceModel(), t)
     wd = WN * np.sqrt(1 - ZETA**2)
-    exact = 1 - np.exp(-ZETA * WN * t) * (np.cos(wd * t) + ZETA / np.sqrt(1 - ZETA**2) * np.sin(wd * t))
+    exact = 1 - np.exp(-ZETA * WN * t) * (
+        np.cos(wd * t) + ZETA / np.sqrt(1 - ZETA**2) * np.sin(wd * t)
+    )
     np.testing.assert_allclose(p, exact, atol=1e-8)
     # overshoot exp(-πζ/√(1-ζ²)) = 0.15 % for ζ = 0.9; the velocity state is ṗ
     assert p.max() - 1 == pytest.approx(np.exp(-np.pi * ZETA / np.sqrt(1 - ZETA**2)), rel=1e-4)
@@ -43,8 +46,9 @@ def test_standard_form_step_response_is_second_order():
 def test_printed_form_position_integrates_desired_velocity():
     A, B = ReferenceModel(form="printed").matrices(1)
     u = np.array([2.0, 0.5])  # desired position 2, desired velocity 0.5
-    sol = solve_ivp(lambda _, x: A @ x + B @ u, (0, 4), np.zeros(2), rtol=1e-10, atol=1e-12,
-                    dense_output=True)
+    sol = solve_ivp(
+        lambda _, x: A @ x + B @ u, (0, 4), np.zeros(2), rtol=1e-10, atol=1e-12, dense_output=True
+    )
     t = np.linspace(0, 4, 9)
     np.testing.assert_allclose(sol.sol(t)[0], 0.5 * t, atol=1e-8)  # ignores v_m entirely
 

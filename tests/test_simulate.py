@@ -51,16 +51,22 @@ def test_logged_torque_reproduces_eq_11(nominal, nominal_run):
 
 
 def test_default_tolerances_are_within_1_mm_of_a_tight_run(nominal, nominal_run):
-    tight = simulate(nominal, FuzzyAdaptiveController(), square(), rtol=1e-9, atol=1e-11,
-                     method="DOP853")
+    tight = simulate(
+        nominal, FuzzyAdaptiveController(), square(), rtol=1e-9, atol=1e-11, method="DOP853"
+    )
     gap = np.max(np.linalg.norm(nominal_run.position - tight.position, axis=1))
     assert gap < 1e-3
     assert nominal_run.rhs_evaluations < tight.rhs_evaluations / 5
 
 
 def test_both_reference_forms_run(nominal):
-    r = simulate(nominal, FuzzyAdaptiveController(), square(), duration=20.0,
-                 reference=ReferenceModel(form="printed"))
+    r = simulate(
+        nominal,
+        FuzzyAdaptiveController(),
+        square(),
+        duration=20.0,
+        reference=ReferenceModel(form="printed"),
+    )
     # the printed model's position states integrate the desired velocity: p_m = p_d, up to
     # the integrator's error at the default rtol 1e-4 on 6 m coordinates (< 1 mm)
     np.testing.assert_allclose(r.y_ref[:, :2], r.p_d, atol=1e-3)

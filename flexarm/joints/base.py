@@ -70,6 +70,4 @@ def require_positive(values: np.ndarray, name: str, unit: str) -> None:
     bad = np.flatnonzero(~(values > 0))
     if bad.size:
         j = int(bad[0])
-        raise JointModelError(
-            f"joint {j + 1}: {name} must be > 0 {unit}, got {values[j]:g}"
-        )
+        raise JointModelError(f"joint {j + 1}: {name} must be > 0 {unit}, got {values[j]:g}")

@@ -137,8 +137,9 @@ class NonlinearJoints:
             if not isinstance(value, bool | np.bool_):
                 raise JointModelError(f"{name} must be True or False, got {value!r}")
         for name, (unit, strict) in PARAMETERS.items():
-            _check_bound(np.atleast_1d(np.asarray(getattr(self, name), dtype=float)), name, unit,
-                         strict)
+            _check_bound(
+                np.atleast_1d(np.asarray(getattr(self, name), dtype=float)), name, unit, strict
+            )
         k1 = np.atleast_1d(np.asarray(self.stiffness, dtype=float))
         k0 = np.atleast_1d(np.asarray(self.windup_stiffness, dtype=float))
         if 1 in (k0.size, k1.size) or k0.size == k1.size:  # else for_joints reports the sizes
