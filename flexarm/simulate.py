@@ -249,20 +249,17 @@ class _Hold:
 def _sample(loop: _ClosedLoop, t: np.ndarray, X: np.ndarray) -> SimulationResult:
     plant, controller = loop.plant, loop.controller
     names = controller.log_names(plant)
-    N = t.size
-    tau = np.empty((N, plant.n))
-    y = np.empty((N, 2 * plant.arm.task.dim))
-    logs = np.empty((N, len(names)))
-    for i in range(N):
-        x_plant, x_ref, z = loop.split(X[i])
-        obs = loop.observe(float(t[i]), x_plant, x_ref)
-        tau[i], logs[i] = controller.torque_and_log(obs, z)
-        y[i] = obs.y
+    observations = []
+    for i in range(t.size):
+        x_plant, x_ref, _ = loop.split(X[i])
+        observations.append(loop.observe(float(t[i]), x_plant, x_ref))
+    y = np.array([obs.y for obs in observations])
     x_plant, x_ref, z = (
         X[:, : loop.n_plant],
         X[:, loop.n_plant : loop.n_plant + loop.n_ref],
         X[:, loop.n_plant + loop.n_ref :],
     )
+    tau, logs = controller.outputs(observations, z)
     q, dq, qm, dqm = plant.split(x_plant)
     p_d, v_d = loop.desired.sample(t)
     return SimulationResult(

@@ -108,3 +108,26 @@ def test_ik_solves_the_positive_elbow_branch(arm):
     q = solve_ik(arm, np.array([6.3, -6.3]))
     np.testing.assert_allclose(arm.forward_kinematics(q), [6.3, -6.3], atol=1e-12)
     assert q[1] == pytest.approx(np.arccos((6.3**2 * 2 - 2 * 4.5**2) / (2 * 4.5**2)), abs=1e-9)
+
+
+def test_batched_outputs_equal_the_sample_by_sample_loop(nominal_run, nominal):
+    """The fuzzy controller's vectorised output pass against the base class's loop."""
+    from flexarm.controllers.base import Controller
+    from flexarm.controllers.base import Observation as Obs
+
+    ctrl = FuzzyAdaptiveController()
+    arm = nominal.arm
+    r = nominal_run
+    idx = np.arange(0, r.t.size, 37)
+    observations = [
+        Obs(t=r.t[i], q=r.q[i], dq=r.dq[i], qm=r.qm[i], dqm=r.dqm[i],
+            arm=arm.terms(r.q[i], r.dq[i]), y_ref=r.y_ref[i], dy_ref=np.zeros(4),
+            p_d=r.p_d[i], v_d=r.v_d[i])
+        for i in idx
+    ]
+    Z = np.zeros((idx.size, 0))
+    fast = ctrl.outputs(observations, Z)
+    loop = Controller.outputs(ctrl, observations, Z)
+    np.testing.assert_allclose(fast[0], loop[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast[1], loop[1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast[0], r.tau[idx], atol=1e-12)

@@ -9,6 +9,7 @@ validation of the plant happens once, in :meth:`Controller.bind`.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
@@ -105,8 +106,23 @@ class Controller(ABC):
         return np.zeros(0)
 
     def torque_and_log(self, obs: Observation, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(:meth:`torque`, :meth:`log`) together, for the simulator's output samples.
+        """(:meth:`torque`, :meth:`log`) together at one instant.
 
         Override where the two share work (the fuzzy gains), so it is done once.
         """
         return self.torque(obs, z), self.log(obs, z)
+
+    def outputs(
+        self, observations: Sequence[Observation], Z: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Torques (N, n) and logs (N, len(log_names)) at all output samples.
+
+        The simulator calls this once after integration. The default loops over
+        :meth:`torque_and_log`; a controller may vectorise it, provided the result is the
+        same (tested).
+        """
+        pairs = [self.torque_and_log(obs, z) for obs, z in zip(observations, Z, strict=True)]
+        n_logs = pairs[0][1].size if pairs else 0
+        tau = np.array([p[0] for p in pairs])
+        logs = np.array([p[1] for p in pairs]).reshape(len(pairs), n_logs)
+        return tau, logs

@@ -11,6 +11,7 @@ adaptation is memoryless, so the controller has no internal state.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, ClassVar
 
@@ -80,3 +81,24 @@ class FuzzyAdaptiveController(Controller):
         slow = obs.arm.J.T @ (kp * e[:m] + kd * e[m:])
         tau = slow + np.asarray(self.fast_gain) * (obs.dq - obs.dqm)
         return tau, np.concatenate([lam_p, lam_d, kp, kd])
+
+    def outputs(
+        self, observations: Sequence[Observation], Z: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`torque_and_log` at every sample in one pass of the fuzzy engine.
+
+        The axes of all samples are independent inputs of the same per-axis systems, so
+        they are evaluated as one batch of N·m axes (a test holds this equal to the
+        sample-by-sample loop).
+        """
+        E = np.array([obs.error for obs in observations])
+        N, m = E.shape[0], E.shape[1] // 2
+        lam_p, lam_d = self.schedule.lambdas(E[:, :m].ravel(), E[:, m:].ravel())
+        kp = lam_p.reshape(N, m) * self.schedule.position_output_gain
+        kd = lam_d.reshape(N, m) * self.schedule.velocity_output_gain
+        J = np.array([obs.arm.J for obs in observations])
+        force = kp * E[:, :m] + kd * E[:, m:]
+        dq = np.array([obs.dq - obs.dqm for obs in observations])
+        tau = np.einsum("kmn,km->kn", J, force) + np.asarray(self.fast_gain) * dq
+        logs = np.hstack([lam_p.reshape(N, m), lam_d.reshape(N, m), kp, kd])
+        return tau, logs
