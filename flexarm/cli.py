@@ -61,6 +61,7 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--rtol", type=float, help="relative tolerance of the integrator")
     sim.add_argument("--atol", type=float, help="absolute tolerance of the integrator")
     sim.add_argument("--out", type=Path, required=True, help="output folder")
+    sim.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     sim.set_defaults(run=_simulate)
 
     rep = sub.add_parser("reproduce", help="the note's 3 controllers x 3 plants, figures, report")
@@ -81,9 +82,9 @@ def _parser() -> argparse.ArgumentParser:
 
 def _simulate(args: argparse.Namespace) -> None:
     from flexarm.figures import plot_tracking
-    from flexarm.metrics import evaluate
-    from flexarm.results import write_json, write_timeseries
-    from flexarm.simulate import simulate
+    from flexarm.reproduce import run_scenario
+    from flexarm.results import check_output_dir, prepare_output_dir, write_json
+    from flexarm.results import write_timeseries
 
     source = args.scenario if args.scenario is not None else args.plant or "nominal"
     scenario = load_scenario(source)
@@ -92,21 +93,13 @@ def _simulate(args: argparse.Namespace) -> None:
     scenario = scenario.with_values(
         "simulation", duration=args.duration, rtol=args.rtol, atol=args.atol
     )
-    plant = scenario.build_plant()
-    trajectory = scenario.build_trajectory()
-    controller = scenario.build_controller()
-    result = simulate(
-        plant,
-        controller,
-        trajectory,
-        reference=scenario.build_reference(),
-        **scenario.simulation_settings(),
-    )
-    metrics = evaluate(result, trajectory)
     out: Path = args.out
+    check_output_dir(out, args.overwrite)  # before the run: fail fast
+    result, metrics = run_scenario(scenario)
+    prepare_output_dir(out, args.overwrite)
     write_json(metrics.to_dict(), out / "metrics.json")
     write_timeseries(result, out / "timeseries.csv")
-    title = f"{controller.name} controller, {scenario.name} plant"
+    title = f"{result.controller} controller, {scenario.name} plant"
     plot_tracking(result, out / "tracking.png", title)
     overshoot = "n/a" if metrics.overshoot_m is None else f"{metrics.overshoot_m:.4f} m"
     print(

@@ -8,7 +8,6 @@ the sensitivity study of the details the note does not print.
 
 from __future__ import annotations
 
-import shutil
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +18,7 @@ import numpy as np
 from flexarm import figures
 from flexarm.claims import Claim, Runs, evaluate_claims
 from flexarm.controllers import Controller, FuzzyAdaptiveController
-from flexarm.errors import ExportError, SimulationError
+from flexarm.errors import SimulationError
 from flexarm.fuzzy import (
     adaptation_curve,
     adaptation_surface,
@@ -27,7 +26,7 @@ from flexarm.fuzzy import (
     note_gain_schedule,
 )
 from flexarm.metrics import Metrics, evaluate
-from flexarm.results import atomic_path, write_json, write_timeseries
+from flexarm.results import atomic_path, prepare_output_dir, write_json, write_timeseries
 from flexarm.scenario import Scenario, load_scenario
 from flexarm.simulate import SimulationResult, simulate
 
@@ -121,7 +120,7 @@ def reproduce(
     Raises:
         ExportError: ``out`` exists and is not empty (and ``overwrite`` is false).
     """
-    _prepare(out, overwrite)
+    prepare_output_dir(out, overwrite)
     show: Progress = progress or (lambda jobs, desc: jobs)
     runs: dict[tuple[str, str], tuple[SimulationResult, Metrics]] = {}
     jobs = [(c, p) for p in PLANTS for c in CONTROLLERS]
@@ -140,14 +139,6 @@ def reproduce(
     study = _sensitivity(show) if sensitivity else []
     _write_report(out / "report.md", claims, runs, study)
     return claims
-
-
-def _prepare(out: Path, overwrite: bool) -> None:
-    if out.exists() and any(out.iterdir()):
-        if not overwrite:
-            raise ExportError(f"{out} exists and is not empty; choose another --out or --overwrite")
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
 
 
 def _note_figures(out: Path, runs: Runs) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -38,6 +39,35 @@ def atomic_path(path: Path) -> Iterator[Path]:
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def check_output_dir(out: Path, overwrite: bool) -> None:
+    """Refuse an output folder that would mix old and new results (no side effects).
+
+    Raises:
+        ExportError: ``out`` is a file, or a non-empty folder without ``overwrite``.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ExportError(f"{out} exists and is not a folder")
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise ExportError(f"{out} exists and is not empty; choose another --out or --overwrite")
+
+
+def prepare_output_dir(out: Path, overwrite: bool) -> None:
+    """Create an empty ``out``: :func:`check_output_dir`, then remove what was there.
+
+    Raises:
+        ExportError: as :func:`check_output_dir`, or the folder cannot be created.
+    """
+    check_output_dir(out, overwrite)
+    out = Path(out)
+    if out.exists():
+        shutil.rmtree(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ExportError(f"cannot create {out}: {exc}") from exc
 
 
 def write_json(data: Any, path: Path) -> None:

@@ -216,3 +216,22 @@ def test_console_script_runs_without_traceback(tmp_path):
     )
     assert proc.returncode == 2
     assert proc.stderr.startswith("error:") and "Traceback" not in proc.stderr
+
+
+def test_existing_output_folder_is_refused_unless_overwrite(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "old.txt").write_text("previous results")
+    args = ["simulate", "--duration", "0.5", "--out", str(out)]
+    assert main(args) == 2
+    assert "exists and is not empty" in capsys.readouterr().err
+    assert (out / "old.txt").exists()
+    assert main([*args, "--overwrite"]) == 0
+    assert not (out / "old.txt").exists() and (out / "metrics.json").exists()
+
+
+def test_output_path_that_is_a_file_is_refused(tmp_path, capsys):
+    target = tmp_path / "file"
+    target.write_text("x")
+    assert main(["simulate", "--duration", "0.5", "--out", str(target)]) == 2
+    assert "exists and is not a folder" in capsys.readouterr().err
