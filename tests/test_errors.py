@@ -1,0 +1,101 @@
+"""The error hierarchy, and fuzzing of the scenario loader: only FlexarmError or a result."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import flexarm.errors as errors
+from flexarm.errors import FlexarmError, ScenarioError
+from flexarm.scenario import _SCHEMA, CONTROLLER_KINDS, JOINT_MODELS, Scenario
+
+
+def test_every_error_is_a_flexarm_error():
+    classes = [getattr(errors, name) for name in dir(errors) if name.endswith("Error")]
+    assert len(classes) >= 9
+    for cls in classes:
+        assert issubclass(cls, FlexarmError)
+
+
+KEYS = sorted(
+    {key for section in _SCHEMA.values() for key in section}
+    | {key for _, keys in JOINT_MODELS.values() for key in keys}
+    | {key for _, keys in CONTROLLER_KINDS.values() for key in keys}
+    | {"bogus"}
+)
+VALUES = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-10, 10_000),
+    st.booleans(),
+    st.sampled_from(["linear", "nonlinear", "fuzzy", "pd", "spong", "passive", "square",
+                     "circle", "standard", "printed", "RK45", "LSODA", "x", ""]),
+    st.lists(st.floats(-1e3, 1e3), max_size=4),
+)
+SECTIONS = st.dictionaries(
+    st.sampled_from([s for s in _SCHEMA if s] + ["extra"]),
+    st.dictionaries(st.sampled_from(KEYS), VALUES, max_size=4),
+    max_size=4,
+)
+
+
+@settings(max_examples=150, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(SECTIONS)
+def test_scenario_loader_fuzz(data):
+    """Any mapping: a ScenarioError, or a scenario whose parts build or raise FlexarmError."""
+    data.get("arm", {}).pop("urdf", None)  # no file-system paths in this fuzz
+    data.get("controller", {}).pop("fuzzy", None)
+    try:
+        scenario = Scenario(data)
+    except ScenarioError as exc:
+        assert str(exc)
+        return
+    for build in (scenario.build_reference, scenario.build_trajectory,
+                  scenario.build_controller):
+        try:
+            build()
+        except FlexarmError as exc:
+            assert str(exc)
+    settings_ = scenario.simulation_settings()
+    for key in ("rtol", "atol", "sample_rate"):
+        assert settings_[key] > 0 and math.isfinite(settings_[key])
+
+
+@settings(max_examples=60, deadline=None, database=None)
+@given(st.dictionaries(st.sampled_from(list(JOINT_MODELS["nonlinear"][1])), VALUES, max_size=5))
+def test_joint_section_fuzz(values):
+    """Joint parameters of every type: a plant, or a ScenarioError naming [joints]."""
+    try:
+        scenario = Scenario({"joints": {"model": "nonlinear", **values}})
+        scenario.build_plant()
+    except ScenarioError as exc:
+        assert "joints" in str(exc)
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"controller": {"kind": "spong", "Kd": -2.0}}, "controller.Kd must be >= 0"),
+        ({"controller": {"kind": "pd", "form": "fancy"}}, "form"),
+        ({"joints": {"model": "nonlinear", "stiffness": 0.0}}, "stiffness must be > 0"),
+        ({"trajectory": {"kind": "circle", "radius": 3.0, "center": [1.0, 2.0]},
+          "simulation": {"sample_rate": -5}}, "simulation.sample_rate must be > 0"),
+        ({"reference": {"omega_n": float("inf")}}, "reference.omega_n must be finite"),
+    ],
+)
+def test_more_bad_scenarios(data, message):
+    with pytest.raises(ScenarioError, match=message):
+        scenario = Scenario(data)
+        scenario.build_plant()
+        scenario.build_controller()
+
+
+def test_per_joint_gains_must_fit_the_arm():
+    from flexarm.errors import ControllerError
+
+    scenario = Scenario({"controller": {"kind": "spong", "Lambda": [1.0, 1.0, 1.0]}})
+    with pytest.raises(ControllerError, match="Lambda"):
+        scenario.build_controller().bind(scenario.build_plant(), None)
