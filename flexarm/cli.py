@@ -1,6 +1,7 @@
 """The ``flexarm`` command line.
 
 ``flexarm simulate``      one run: ``metrics.json``, ``timeseries.csv``, ``tracking.png``
+``flexarm animate``       one run as a self-contained HTML animation (meshcat)
 ``flexarm reproduce``     the note's Section V: 3 controllers x 3 plants, Figs. 2-18, report.md
 ``flexarm fuzzy-export``  the note's fuzzy system as data, with its adaptation surface and curve
 
@@ -11,13 +12,17 @@ runtime failures; ``--debug`` shows the traceback instead.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from flexarm.errors import FlexarmError, SimulationError
-from flexarm.scenario import CONTROLLERS, builtin_names, load_scenario
+from flexarm.scenario import CONTROLLERS, Scenario, builtin_names, load_scenario
+
+if TYPE_CHECKING:
+    from flexarm.simulate import SimulationResult
 
 _RUNTIME_ERRORS = (SimulationError,)
 
@@ -48,21 +53,29 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     sim = sub.add_parser("simulate", help="simulate one run and write its results")
-    sim.add_argument("--controller", choices=CONTROLLERS, help="default: the scenario's")
-    source = sim.add_mutually_exclusive_group()
-    source.add_argument(
-        "--plant",
-        choices=builtin_names(),
-        default=None,
-        help="a built-in scenario of the note (default: nominal)",
-    )
-    source.add_argument("--scenario", type=Path, help="a scenario TOML file (docs/scenarios.md)")
-    sim.add_argument("--duration", type=float, help="simulated time [s] (default: one lap)")
-    sim.add_argument("--rtol", type=float, help="relative tolerance of the integrator")
-    sim.add_argument("--atol", type=float, help="absolute tolerance of the integrator")
+    _run_options(sim)
     sim.add_argument("--out", type=Path, required=True, help="output folder")
     sim.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    sim.add_argument(
+        "--html",
+        type=Path,
+        metavar="FILE.html",
+        help="also write the run as a self-contained HTML animation (docs/animation.md)",
+    )
+    _animation_options(sim)
     sim.set_defaults(run=_simulate)
+
+    ani = sub.add_parser("animate", help="simulate one run and write it as an HTML animation")
+    _run_options(ani)
+    ani.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        metavar="FILE.html",
+        help="the self-contained HTML file (docs/animation.md)",
+    )
+    _animation_options(ani)
+    ani.set_defaults(run=_animate)
 
     rep = sub.add_parser("reproduce", help="the note's 3 controllers x 3 plants, figures, report")
     rep.add_argument("--out", type=Path, required=True, help="output folder")
@@ -80,19 +93,91 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _run_options(parser: argparse.ArgumentParser) -> None:
+    """What one run is: the scenario (built-in plant or file) and its overrides."""
+    parser.add_argument("--controller", choices=CONTROLLERS, help="default: the scenario's")
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument(
+        "--plant",
+        choices=builtin_names(),
+        default=None,
+        help="a built-in scenario of the note (default: nominal)",
+    )
+    source.add_argument("--scenario", type=Path, help="a scenario TOML file (docs/scenarios.md)")
+    parser.add_argument("--duration", type=float, help="simulated time [s] (default: one lap)")
+    parser.add_argument("--rtol", type=float, help="relative tolerance of the integrator")
+    parser.add_argument("--atol", type=float, help="absolute tolerance of the integrator")
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}")
+    return value
+
+
+def _animation_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--fps",
+        type=_positive,
+        default=30.0,
+        help="animation key frames per second of playback (default: 30)",
+    )
+    parser.add_argument(
+        "--speed",
+        type=_positive,
+        default=1.0,
+        help="simulated seconds per second of playback (default: 1)",
+    )
+
+
+def _scenario(args: argparse.Namespace) -> Scenario:
+    """The scenario of --plant / --scenario with the command line's overrides."""
+    scenario = load_scenario(
+        args.scenario if args.scenario is not None else args.plant or "nominal"
+    )
+    if args.controller is not None:
+        scenario = scenario.with_controller(args.controller)
+    return scenario.with_values(
+        "simulation", duration=args.duration, rtol=args.rtol, atol=args.atol
+    )
+
+
+def _write_animation(
+    args: argparse.Namespace, scenario: Scenario, result: SimulationResult, path: Path, title: str
+) -> None:
+    from flexarm.animation import write_html
+
+    info = write_html(
+        result, scenario.build_plant().arm, path, fps=args.fps, speed=args.speed, title=title
+    )
+    print(
+        f"animation: {info.frames} frames at {info.fps:g} fps ({info.duration_s:g} s), "
+        f"{info.size_bytes / 1e6:.2f} MB, joint deflection drawn x{info.deflection_scale:g} "
+        f"-> {info.path}"
+    )
+
+
+def _animate(args: argparse.Namespace) -> None:
+    from flexarm.reproduce import run_scenario
+
+    scenario = _scenario(args)
+    result, _ = run_scenario(scenario)
+    _write_animation(
+        args, scenario, result, args.out, f"{result.controller} controller, {scenario.name} plant"
+    )
+
+
 def _simulate(args: argparse.Namespace) -> None:
     from flexarm.figures import plot_tracking
     from flexarm.reproduce import run_scenario
     from flexarm.results import check_output_dir, prepare_output_dir, write_json
     from flexarm.results import write_timeseries
 
-    source = args.scenario if args.scenario is not None else args.plant or "nominal"
-    scenario = load_scenario(source)
-    if args.controller is not None:
-        scenario = scenario.with_controller(args.controller)
-    scenario = scenario.with_values(
-        "simulation", duration=args.duration, rtol=args.rtol, atol=args.atol
-    )
+    scenario = _scenario(args)
     out: Path = args.out
     check_output_dir(out, args.overwrite)  # before the run: fail fast
     result, metrics = run_scenario(scenario)
@@ -106,6 +191,8 @@ def _simulate(args: argparse.Namespace) -> None:
         f"{title}: overshoot {overshoot}, RMS path error {metrics.rms_path_error_m:.4f} m, "
         f"{result.rhs_evaluations} evaluations in {result.wall_time_s:.2f} s -> {out}"
     )
+    if args.html is not None:
+        _write_animation(args, scenario, result, args.html, title)
 
 
 def _reproduce(args: argparse.Namespace) -> None:

@@ -33,6 +33,7 @@ def atomic_path(path: Path) -> Iterator[Path]:
         raise ExportError(f"cannot write {path}: {exc}") from exc
     try:
         yield Path(tmp)
+        os.chmod(tmp, 0o644)  # a result to share; mkstemp creates files 0600
         os.replace(tmp, path)
     except OSError as exc:
         raise ExportError(f"cannot write {path}: {exc}") from exc
