@@ -34,18 +34,21 @@ def screenshot(html: Path, png: Path, at: float = 20.0) -> None:
 def main() -> None:
     """Simulate, write the HTML, and take the screenshot if asked."""
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("out", nargs="?", type=Path, default=Path("out/nominal.html"))
-    parser.add_argument("--screenshot", type=Path, help="also write a PNG, e.g. docs/img/animation.png")
+    parser.add_argument("out", nargs="?", type=Path, default=Path("out"),
+                        help="the HTML file, or a folder for nominal.html (default: out/)")
+    parser.add_argument("--screenshot", type=Path,
+                        help="also write a PNG, e.g. docs/img/animation.png")
     args = parser.parse_args()
+    html = args.out if args.out.suffix.lower() in (".html", ".htm") else args.out / "nominal.html"
 
     arm = flexarm.load_arm()
     plant = flexarm.FlexibleJointArm(arm, flexarm.LinearJoints(500.0, 1.0))
     result = flexarm.simulate(plant, flexarm.FuzzyAdaptiveController(), flexarm.square())
-    info = write_html(result, arm, args.out)
+    info = write_html(result, arm, html)
     print(f"{info.frames} frames, {info.size_bytes / 1e6:.2f} MB, joint deflection drawn "
-          f"x{info.deflection_scale:g} -> {args.out}")
+          f"x{info.deflection_scale:g} -> {html}")
     if args.screenshot is not None:
-        screenshot(args.out, args.screenshot)
+        screenshot(html, args.screenshot)
         print(f"screenshot -> {args.screenshot}")
 
 

@@ -12,14 +12,16 @@ pause, reset, time scrubber, playback rate). The scene shows
   point p_d(t) as a moving green ball;
 * the joint elasticity: a thin red pointer per joint at the motor-side angle, drawn
   beside the link at q with the deflection exaggerated, at angle q + s (q_m − q); the
-  scale s is printed in the legend (deflections of the note's arm are ~0.01-0.07 rad).
+  scale s is printed in the legend (the note's nominal arm deflects by 0.015 rad at the
+  95th percentile, 0.07 rad at most).
 
 How the file stays self-contained: meshcat's ``static_html()`` normally asks meshcat's
 ZMQ server for the scene, and meshcat 0.3.2's server binds its HTTP file server on *all*
 network interfaces (``tornado`` ``listen(port)`` without an address; measured with
 ``ss -ltnp``: ``0.0.0.0:7000`` and ``[::]:7000``). flexarm starts no server: the
 :class:`meshcat.Visualizer` is given an in-memory window (:class:`_OfflineWindow`) that
-records each command, msgpack-encoded exactly as the server would store it, and whose
+records each command, msgpack-encoded as meshcat's client would send it to the server
+(floats in single precision), and whose
 ``static_html()`` assembles the page the server would: meshcat's ``main.min.js`` inlined,
 then the commands replayed. The commands are embedded as base64 and decoded with
 ``atob`` (the server's page fetches one ``data:`` URL per command instead). Opening the
@@ -38,6 +40,7 @@ import base64
 import html
 import math
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -125,10 +128,10 @@ def write_html(
     """
     path = Path(path)
     where = f"cannot write the animation {path}"
-    _check_positive(fps, "fps", "frames/s", where)
-    _check_positive(speed, "speed", "simulated s per playback s", where)
+    fps = _positive(fps, "fps", "frames/s", where)
+    speed = _positive(speed, "speed", "simulated s per playback s", where)
     if deflection_scale is not None:
-        _check_positive(deflection_scale, "deflection_scale", "(a factor)", where)
+        deflection_scale = _positive(deflection_scale, "deflection_scale", "(a factor)", where)
     times, q, qm, p_d = _resample(result, arm, fps, speed, where)
     modules = _import_meshcat(where)
     with atomic_path(path) as tmp:
@@ -142,8 +145,8 @@ def write_html(
     return AnimationInfo(
         path=path,
         frames=len(times),
-        fps=float(fps),
-        speed=float(speed),
+        fps=fps,
+        speed=speed,
         duration_s=(len(times) - 1) / fps,
         deflection_scale=scale,
         fallback_geometry=fallback,
@@ -184,13 +187,17 @@ def deflection_scale_for(deflection: np.ndarray) -> float:
 # --------------------------------------------------------------------------- checks
 
 
-def _check_positive(value: Any, name: str, unit: str, where: str) -> None:
-    try:
-        ok = math.isfinite(float(value)) and float(value) > 0
-    except (TypeError, ValueError):
-        ok = False
-    if not ok:
+def _positive(value: Any, name: str, unit: str, where: str) -> float:
+    """``value`` as a float, if it is a finite number > 0 (not a string)."""
+    number = math.nan
+    if not isinstance(value, (str, bytes)):
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            pass
+    if not (math.isfinite(number) and number > 0):
         raise ExportError(f"{where}: {name} must be a finite number > 0 {unit}, got {value!r}")
+    return number
 
 
 def _resample(
@@ -203,8 +210,8 @@ def _resample(
     widths = {"q": n, "qm": n, "p_d": m}
     if t.ndim != 1 or t.size == 0:
         raise ExportError(f"{where}: the result has no samples (t has shape {t.shape})")
-    if t.size > 1 and not np.all(np.diff(t) > 0):
-        raise ExportError(f"{where}: the result's times t must increase strictly")
+    if not (np.isfinite(t).all() and np.all(np.diff(t) > 0)):
+        raise ExportError(f"{where}: the result's times t must be finite and increase strictly")
     for name, arr in arrays.items():
         arr = np.asarray(arr)
         if arr.shape != (t.size, widths[name]):
@@ -217,9 +224,7 @@ def _resample(
             raise ExportError(
                 f"{where}: result.{name} is not finite at t = {t[np.argmax(bad)]:g} s"
             )
-    if not np.isfinite(t).all():
-        raise ExportError(f"{where}: the result's times t are not all finite")
-    times = frame_times(t, fps, speed) if t.size > 1 else t.copy()
+    times = frame_times(t, fps, speed)
 
     def interp(arr: np.ndarray) -> np.ndarray:
         arr = np.asarray(arr, dtype=float)
@@ -302,9 +307,9 @@ def _reach(arm: Arm) -> float:
     return total if total > _TINY else 1.0
 
 
-def _frame_aligning(z_or_x: np.ndarray, along: str) -> np.ndarray:
-    """A rotation whose ``along`` ('x' or 'z') axis is the unit vector ``z_or_x``."""
-    u = z_or_x / np.linalg.norm(z_or_x)
+def _frame_aligning(direction: np.ndarray, along: str) -> np.ndarray:
+    """A rotation matrix whose ``along`` axis ('x' or 'z') points along ``direction``."""
+    u = direction / np.linalg.norm(direction)
     helper = np.array([1.0, 0.0, 0.0]) if abs(u[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     v = np.cross(u, helper)
     v /= np.linalg.norm(v)
@@ -316,7 +321,10 @@ def _frame_aligning(z_or_x: np.ndarray, along: str) -> np.ndarray:
 
 def _fallback_visuals(arm: Arm) -> pin.GeometryModel:
     """Visual geometry from the kinematic chain, for a URDF without visual elements."""
-    import coal
+    try:
+        import coal
+    except ImportError:  # Pinocchio < 3.4 ships the same shapes as hppfcl
+        import hppfcl as coal
 
     model = arm.model
     reach = _reach(arm)
@@ -324,7 +332,10 @@ def _fallback_visuals(arm: Arm) -> pin.GeometryModel:
     geom = pin.GeometryModel()
 
     def add(name: str, joint: int, placement: pin.SE3, shape: Any, rgba: tuple) -> None:
-        obj = pin.GeometryObject(name, joint, placement, shape)
+        try:  # Pinocchio >= 3: (name, parent_joint, placement, geometry)
+            obj = pin.GeometryObject(name, joint, placement, shape)
+        except TypeError:  # older bindings: (name, parent_joint, geometry, placement)
+            obj = pin.GeometryObject(name, joint, shape, placement)
         obj.meshColor = np.array(rgba)
         geom.addGeometryObject(obj)
 
@@ -366,9 +377,9 @@ class _OfflineWindow:
 
     It stands in for :class:`meshcat.visualizer.ViewerWindow` (``meshcat.Visualizer``
     only calls ``send`` and ``get_scene``): ``send`` packs a command with msgpack, as the
-    server would receive it, and ``get_scene`` builds the page the server's
-    ``static_html()`` would, with the commands replayed from base64 instead of fetched
-    from ``data:`` URLs, and ``overlay`` (HTML) appended to the body.
+    server would receive it (floats in single precision), and ``get_scene`` builds the
+    page the server's ``static_html()`` would, with the commands replayed from base64
+    instead of fetched from ``data:`` URLs, and ``overlay`` (HTML) appended to the body.
     """
 
     def __init__(self, umsgpack: Any, main_js: str) -> None:
@@ -470,6 +481,92 @@ play, pause, scrub: Animations (top right) &middot; drag to orbit, scroll to zoo
 </script>"""
 
 
+@dataclass(frozen=True)
+class _Pointer:
+    """The motor-side pointer of joint ``joint``, in that joint's frame.
+
+    Attributes:
+        joint: Pinocchio joint index (1..n).
+        axis: unit rotation axis in the joint frame.
+        local: 4x4 pose of the pointer (a box along its x) at zero deflection.
+        length: pointer length [m].
+    """
+
+    joint: int
+    axis: np.ndarray
+    local: np.ndarray
+    length: float
+
+
+def _pointers(arm: Arm, reach: float) -> list[_Pointer]:
+    """One pointer per joint: along its link (across the axis), lifted along the axis.
+
+    The pointer's z is the joint axis, so turning it about z turns it about the joint. A
+    link along its own axis (or of zero length) gets a pointer 0.3 reach long across it.
+    """
+    out = []
+    for j, axis, link in _chain(arm):
+        across = link - axis * float(axis @ link)
+        length = 0.6 * float(np.linalg.norm(across))
+        if length < 0.05 * reach:
+            across, length = _frame_aligning(axis, "z")[:, 0], 0.3 * reach
+        x = across / np.linalg.norm(across)
+        local = np.eye(4)
+        local[:3, :3] = np.column_stack([x, np.cross(axis, x), axis])
+        local[:3, 3] = x * length / 2 + axis * 0.04 * reach
+        out.append(_Pointer(j, axis, local, length))
+    return out
+
+
+@dataclass(frozen=True)
+class _Frames:
+    """Link-side kinematics at every key frame (N frames).
+
+    Attributes:
+        joints: world poses of the joint frames oMi, (N, njoints, 4, 4).
+        visuals: world poses of the visual geometries oMg, (N, ngeoms, 4, 4).
+        tip: end-effector position [m], (N, 3).
+        desired: desired position [m], (N, 3): the tip with its task rows replaced by p_d.
+    """
+
+    joints: np.ndarray
+    visuals: np.ndarray
+    tip: np.ndarray
+    desired: np.ndarray
+
+
+def _kinematics(arm: Arm, visuals: pin.GeometryModel, q: np.ndarray, p_d: np.ndarray) -> _Frames:
+    model = arm.model
+    data, visual_data = model.createData(), pin.GeometryData(visuals)
+    ee = model.getFrameId(arm.end_effector)
+    joints = np.empty((len(q), model.njoints, 4, 4))
+    poses = np.empty((len(q), visuals.ngeoms, 4, 4))
+    tip = np.empty((len(q), 3))
+    for k, qk in enumerate(q):
+        pin.forwardKinematics(model, data, qk)
+        pin.updateGeometryPlacements(model, data, visuals, visual_data)
+        joints[k] = [data.oMi[j].homogeneous for j in range(model.njoints)]
+        poses[k] = [visual_data.oMg[g].homogeneous for g in range(visuals.ngeoms)]
+        tip[k] = pin.updateFramePlacement(model, data, ee).translation
+    desired = tip.copy()
+    desired[:, list(arm.task.rows)] = p_d
+    return _Frames(joints, poses, tip, desired)
+
+
+def _bounding_sphere(
+    frames: _Frames, pointers: list[_Pointer], reach: float
+) -> tuple[np.ndarray, float]:
+    """Centre and radius [m] of everything drawn over the run (joints, tips, paths)."""
+    points = [frames.tip, frames.desired, frames.joints[:, :, :3, 3].reshape(-1, 3)]
+    for p in pointers:
+        origin, rotation = frames.joints[:, p.joint, :3, 3], frames.joints[:, p.joint, :3, :3]
+        points.append(origin + p.length * (rotation @ p.local[:3, 0]))
+    cloud = np.concatenate(points)
+    centre = (cloud.min(axis=0) + cloud.max(axis=0)) / 2
+    radius = max(float(np.linalg.norm(cloud - centre, axis=1).max()), 0.1 * reach)
+    return centre, radius * _MARGIN + 0.05 * reach
+
+
 def _scene_html(
     mc: _Meshcat,
     arm: Arm,
@@ -486,109 +583,69 @@ def _scene_html(
 ) -> tuple[str, float, bool]:
     """The page, the deflection scale used and whether the fallback geometry was drawn."""
     model = arm.model
-    data = model.createData()
     visuals, fallback = _visual_model(arm, where)
-    visual_data = pin.GeometryData(visuals)
-    chain = _chain(arm)
     reach = _reach(arm)
+    pointers = _pointers(arm, reach)
+    frames = _kinematics(arm, visuals, q, p_d)
     deflection = qm - q
     scale = deflection_scale_for(deflection) if deflection_scale is None else deflection_scale
-    ee = model.getFrameId(arm.end_effector)
-    rows = list(arm.task.rows)
-
-    # Link-side kinematics at every frame.
-    joint_poses = np.empty((len(times), model.njoints, 4, 4))
-    tip = np.empty((len(times), 3))
-    geometry_poses = np.empty((len(times), visuals.ngeoms, 4, 4))
-    for k, qk in enumerate(q):
-        pin.forwardKinematics(model, data, qk)
-        pin.updateFramePlacement(model, data, ee)
-        pin.updateGeometryPlacements(model, data, visuals, visual_data)
-        for j in range(model.njoints):
-            joint_poses[k, j] = data.oMi[j].homogeneous
-        tip[k] = data.oMf[ee].translation
-        for g in range(visuals.ngeoms):
-            geometry_poses[k, g] = visual_data.oMg[g].homogeneous
-    desired = tip.copy()
-    desired[:, rows] = p_d
-
-    # Motor pointers: in joint j's frame, along the link (perpendicular to the axis),
-    # lifted along the axis so that they lie beside the link.
-    pointers = []
-    for j, axis, link in chain:
-        across = link - axis * float(axis @ link)
-        length = 0.6 * float(np.linalg.norm(across))
-        if length < 0.05 * reach:
-            across, length = _frame_aligning(axis, "z")[:, 0], 0.3 * reach
-        R = _frame_aligning(across, "x")
-        # Make the pointer's z the joint axis so the rotation below is about it.
-        R = np.column_stack([R[:, 0], np.cross(axis, R[:, 0]), axis])
-        local = np.eye(4)
-        local[:3, :3] = R
-        local[:3, 3] = R[:, 0] * length / 2 + axis * 0.04 * reach
-        pointers.append((j, axis, local, length))
-
-    points = [tip, desired, joint_poses[:, :, :3, 3].reshape(-1, 3)]
-    for j, axis, local, length in pointers:
-        points.append(joint_poses[:, j, :3, 3] + length * (joint_poses[:, j, :3, :3] @ local[:3, 0]))
-    cloud = np.concatenate(points)
-    centre = (cloud.min(axis=0) + cloud.max(axis=0)) / 2
-    radius = max(float(np.linalg.norm(cloud - centre, axis=1).max()), 0.1 * reach) * _MARGIN
-    radius += 0.05 * reach
+    centre, radius = _bounding_sphere(frames, pointers, reach)
 
     window = _OfflineWindow(mc.umsgpack, mc.main_js)
     vis = mc.meshcat.Visualizer(window=window)
-    scene = vis[_ROOT]
+    scene = vis[_ROOT]  # everything of ours, shifted so that orbiting turns about its centre
     shift = np.eye(4)
     shift[:3, 3] = -centre
     scene.set_transform(shift)
     for helper in ("/Grid", "/Axes"):  # meshcat's floor grid and axes: at the world origin
         vis[helper].set_property("position", (-centre).tolist())
+    vis["/Background"].set_property("top_color", [0.98, 0.98, 0.98])
+    vis["/Background"].set_property("bottom_color", [0.80, 0.80, 0.82])
+    _place_camera(vis, arm, radius)
 
-    viz = mc.pinocchio_visualizer(model, None, visuals, data=data, visual_data=visual_data)
+    viz = mc.pinocchio_visualizer(model, None, visuals)
     viz.initViewer(viewer=scene)
     viz.loadViewerModel(rootNodeName="arm")
-    moving = [
+    moving = [  # geometry fixed to the base keeps the placement loadViewerModel gave it
         (viz.getViewerNodeName(obj, pin.GeometryType.VISUAL), g, np.diag([*obj.meshScale, 1.0]))
         for g, obj in enumerate(visuals.geometryObjects)
         if obj.parentJoint != 0
     ]
-
     g_ = mc.geometry
     width = 0.012 * reach
-    for j, _, _, length in pointers:
-        scene[f"elasticity/{model.names[j]}"].set_object(
-            g_.Box([length, width, width]), g_.MeshPhongMaterial(color=_POINTER_COLOR)
+    for p in pointers:
+        scene[f"elasticity/{model.names[p.joint]}"].set_object(
+            g_.Box([p.length, width, width]), g_.MeshPhongMaterial(color=_POINTER_COLOR)
         )
-    scene["paths/desired"].set_object(_line(g_, desired, _DESIRED_COLOR))
-    scene["paths/trace"].set_object(_line(g_, tip, _TRACE_COLOR))
+    scene["paths/desired"].set_object(_line(g_, frames.desired, _DESIRED_COLOR))
+    scene["paths/trace"].set_object(_line(g_, frames.tip, _TRACE_COLOR))
     scene["paths/desired_point"].set_object(
         g_.Sphere(0.02 * reach), g_.MeshPhongMaterial(color=_DESIRED_COLOR)
     )
 
-    anim = mc.animation.Animation(default_framerate=fps)
-    for k in range(len(times)):
-        with anim.at_frame(scene, k) as frame:
-            for name, g, scaling in moving:
-                frame[name].set_transform(geometry_poses[k, g] @ scaling)
-            for j, axis, local, _ in pointers:
-                turn = np.eye(4)
-                turn[:3, :3] = pin.exp3(axis * (scale * deflection[k, j - 1]))
-                frame[f"elasticity/{model.names[j]}"].set_transform(
-                    joint_poses[k, j] @ turn @ local
-                )
-            frame["paths/desired_point"].set_property(
-                "position", "vector3", desired[k].tolist()
-            )
-    if len(times) > 1:
-        vis.set_animation(anim, play=True, repetitions=1)
-    else:  # one sample: a still picture
+    def poses(k: int) -> Iterator[tuple[str, np.ndarray]]:
+        """Node name and pose of every moving object at frame k."""
         for name, g, scaling in moving:
-            scene[name].set_transform(geometry_poses[0, g] @ scaling)
+            yield name, frames.visuals[k, g] @ scaling
+        for p in pointers:
+            turn = np.eye(4)  # q_m drawn at q + s (q_m − q): a turn about the joint axis
+            turn[:3, :3] = pin.exp3(p.axis * (scale * deflection[k, model.idx_qs[p.joint]]))
+            yield f"elasticity/{model.names[p.joint]}", frames.joints[k, p.joint] @ turn @ p.local
 
-    _place_camera(vis, arm, radius)
-    vis["/Background"].set_property("top_color", [0.98, 0.98, 0.98])
-    vis["/Background"].set_property("bottom_color", [0.80, 0.80, 0.82])
+    for name, pose in poses(0):  # the still picture before playing (or of a 1-sample run)
+        scene[name].set_transform(pose)
+    scene["paths/desired_point"].set_property("position", frames.desired[0].tolist())
+    if len(times) > 1:
+        anim = mc.animation.Animation(default_framerate=fps)
+        for k in range(len(times)):
+            with anim.at_frame(scene, k) as frame:
+                for name, pose in poses(k):
+                    frame[name].set_transform(pose)
+                frame["paths/desired_point"].set_property(
+                    "position", "vector3", frames.desired[k].tolist()
+                )
+        vis.set_animation(anim, play=True, repetitions=1)
+
     window.title = title or _default_title(result, times)
     window.overlay = _OVERLAY.format(
         title=html.escape(window.title),

@@ -29,7 +29,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import umsgpack
+
+try:  # meshcat's msgpack, to decode the embedded scene
+    import umsgpack
+except ImportError:  # pragma: no cover - CI installs flexarm[viz]
+    if os.environ.get("CI") == "true":
+        raise
+    pytest.skip("HTML animations need meshcat: pip install flexarm[viz]", allow_module_level=True)
 
 import flexarm.animation as animation
 from flexarm import FuzzyAdaptiveController, load_arm, simulate, square
@@ -38,7 +44,6 @@ from flexarm.errors import ExportError
 from flexarm.simulate import SimulationResult
 
 ROOT = Path(__file__).resolve().parents[1]
-LINK_RGB = np.array([0.20, 0.45, 0.80])  # the shipped URDFs' link colour (and the fallback's)
 
 # ----------------------------------------------------------------------------- fixtures
 
@@ -107,7 +112,7 @@ def spatial(tmp_path_factory):
 
 def _result(arm, t, q, qm):
     """A SimulationResult with only what an animation reads filled in meaningfully."""
-    n, m = arm.nq, arm.task.dim
+    m = arm.task.dim
     position = np.array([arm.forward_kinematics(qk) for qk in q])
     zeros = np.zeros_like(q)
     return SimulationResult(
@@ -121,7 +126,8 @@ def _result(arm, t, q, qm):
 def _commands(html: str) -> list[dict]:
     """The meshcat commands embedded in a page, decoded."""
     block = html.split("var commands = [", 1)[1].split("];", 1)[0]
-    return [umsgpack.unpackb(base64.b64decode(b)) for b in re.findall(r'"([A-Za-z0-9+/=]+)"', block)]
+    blobs = re.findall(r'"([A-Za-z0-9+/=]+)"', block)
+    return [umsgpack.unpackb(base64.b64decode(b)) for b in blobs]
 
 
 # ----------------------------------------------------------------------------- no browser
@@ -178,6 +184,7 @@ def test_60_s_run_at_30_fps_is_well_under_10_mb(nominal_html):
           f"exported in {seconds:.2f} s")
     assert info.frames == 1801 and info.duration_s == pytest.approx(60.0)
     assert info.size_bytes == size
+    assert path.stat().st_mode & 0o777 == 0o644  # readable by others: it is meant to be shared
     assert size < 10e6, f"{size / 1e6:.2f} MB"
     assert size < 4e6, f"{size / 1e6:.2f} MB: the budget of this design is ~2 MB"
 
@@ -298,6 +305,7 @@ def test_fallback_geometry_for_a_urdf_without_visuals(spatial, tmp_path):
         ({"fps": -30.0}, "fps must be a finite number > 0 frames/s, got -30.0"),
         ({"fps": float("nan")}, "fps must be a finite number > 0"),
         ({"fps": "fast"}, "fps must be a finite number > 0 frames/s, got 'fast'"),
+        ({"fps": "30"}, "fps must be a finite number > 0 frames/s, got '30'"),
         ({"speed": 0.0}, "speed must be a finite number > 0 simulated s per playback s"),
         ({"speed": float("inf")}, "speed must be a finite number > 0"),
         ({"deflection_scale": -1.0}, "deflection_scale must be a finite number > 0"),
@@ -330,6 +338,37 @@ def test_result_that_does_not_fit_the_arm(short_run, spatial, tmp_path):
     broken = replace(short_run, qm=np.where(short_run.t[:, None] > 1.0, np.nan, short_run.qm))
     with pytest.raises(ExportError, match=r"result\.qm is not finite at t = 1\.01 s"):
         write_html(broken, load_arm(), tmp_path / "x.html")
+
+
+def test_urdf_whose_visuals_cannot_be_loaded(spatial, tmp_path):
+    _, result = spatial
+    broken = SPATIAL_URDF.replace(
+        '<link name="tip"/>',
+        '<link name="tip"><visual><geometry><mesh filename="missing.stl"/></geometry></visual>'
+        "</link>",
+    )
+    (tmp_path / "broken.urdf").write_text(broken)
+    arm = load_arm(tmp_path / "broken.urdf", "tip")
+    with pytest.raises(ExportError, match=r"visuals of .*broken\.urdf.*missing\.stl"):
+        write_html(result, arm, tmp_path / "x.html")
+    assert not (tmp_path / "x.html").exists()
+
+
+def test_one_sample_is_a_still_picture(short_run, arm, tmp_path):
+    still = replace(short_run, t=short_run.t[:1], q=short_run.q[:1], qm=short_run.qm[:1],
+                    p_d=short_run.p_d[:1])
+    info = write_html(still, arm, tmp_path / "still.html")
+    commands = _commands((tmp_path / "still.html").read_text(encoding="utf-8"))
+    assert info.frames == 1 and info.duration_s == 0.0
+    assert not [c for c in commands if c["type"] == "set_animation"]
+    placed = {c["path"] for c in commands if c["type"] == "set_transform"}
+    assert "/meshcat/flexarm/arm/visuals/link2_0" in placed
+
+
+def test_times_must_increase(short_run, arm, tmp_path):
+    backwards = replace(short_run, t=short_run.t[::-1].copy())
+    with pytest.raises(ExportError, match="times t must be finite and increase strictly"):
+        write_html(backwards, arm, tmp_path / "x.html")
 
 
 def test_missing_meshcat_says_which_extra_to_install(short_run, arm, tmp_path, monkeypatch):
@@ -377,8 +416,8 @@ class DevTools:
         self._from_browser, from_browser_w = os.pipe()
 
         def remap():  # the browser reads commands on fd 3 and writes replies on fd 4
-            high_r = fcntl.fcntl(to_browser_r, fcntl.F_DUPFD, 10)
-            high_w = fcntl.fcntl(from_browser_w, fcntl.F_DUPFD, 10)
+            high_r = fcntl.fcntl(to_browser_r, fcntl.F_DUPFD_CLOEXEC, 10)  # clear of 3, 4
+            high_w = fcntl.fcntl(from_browser_w, fcntl.F_DUPFD_CLOEXEC, 10)
             os.dup2(high_r, 3)
             os.dup2(high_w, 4)
 
@@ -390,7 +429,7 @@ class DevTools:
             "--host-resolver-rules=MAP * ~NOTFOUND", "--window-size=1280,720",
             "--remote-debugging-pipe", "about:blank",
         ]
-        self.proc = subprocess.Popen(  # noqa: PLW1509 - the remap runs before exec only
+        self.proc = subprocess.Popen(  # preexec_fn: only the two dup2 calls, before exec
             [binary, *flags], preexec_fn=remap, close_fds=False, start_new_session=True,
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )
@@ -400,7 +439,7 @@ class DevTools:
     def close(self):
         try:
             self.send("Browser.close", timeout=5)
-        except Exception:  # noqa: BLE001 - killed below anyway
+        except (OSError, RuntimeError, TimeoutError):  # it is killed below anyway
             pass
         try:
             self.proc.wait(timeout=10)
