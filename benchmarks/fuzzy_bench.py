@@ -1,50 +1,268 @@
 """Cost of one control step of the note's fuzzy adaptation: all four lambdas (Sec. IV).
 
-Compares the fast engine (``FuzzyGainSchedule.lambdas``) with the literal rule-by-rule,
-point-by-point algorithm of ``tests/fuzzy_literal.py``. Run::
+Side by side, on the same errors and the same sets and rules (Tables 1 and 2):
 
-    PYTHONPATH=. python benchmarks/fuzzy_bench.py
+* ours -- ``FuzzyGainSchedule.lambdas``, with the compiled kernel (numba) and with the
+  numpy fallback;
+* the literal rule-by-rule, point-by-point algorithm of ``tests/fuzzy_literal.py``;
+* scikit-fuzzy's ``ControlSystemSimulation`` on the same 81-rule and 9-rule bases (it
+  aggregates the implied sets by MAX before its centroid, so its lambdas differ from
+  Eq. (25): the deviation is reported beside the time);
+* pyfuzzylite (the same structure, MAX aggregation and a centroid), if it imports.
+
+Run::
+
+    PYTHONPATH=. python benchmarks/fuzzy_bench.py [--quick]
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 import timeit
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from flexarm.fuzzy import note_gain_schedule
+from flexarm.fuzzy import engine, note_gain_schedule
+from flexarm.fuzzy.note import INPUT_NAMES, POSITION_OUTPUT_NAMES, TABLE_1, TABLE_2
+from flexarm.fuzzy.note import VELOCITY_OUTPUT_NAMES as VEL_NAMES
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import fuzzy_literal  # noqa: E402
 
+Lambdas = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
-def bench_fuzzy(repeat: int = 7) -> dict[str, float]:
-    """Microseconds per control step (lambda1..lambda4) of the fast and the literal engine.
 
-    Each figure is the best of ``repeat`` timing runs, over errors typical of a run
-    (centimetres, decimetres per second) on the note's two task axes.
+def control_steps(n: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Errors typical of the note's run on its two task axes: (e_pos [m], e_vel [m/s])."""
+    rng = np.random.default_rng(seed)
+    return [(rng.normal(0.0, 0.05, 2), rng.normal(0.0, 0.5, 2)) for _ in range(n)]
+
+
+def time_per_step(lambdas: Lambdas, steps: list, repeat: int, number: int) -> float:
+    """Best-of-``repeat`` microseconds per control step (one call: all four lambdas)."""
+    return time_side_by_side({"x": lambdas}, steps, repeat, number)["x"]
+
+
+def time_side_by_side(engines: dict[str, Lambdas], steps: list, repeat: int,
+                      number: int) -> dict[str, float]:
+    """:func:`time_per_step` of several engines, their timing runs alternating.
+
+    Alternating spreads the load of other jobs over all of them; the best run of each
+    is the least disturbed.
+    """
+    best = dict.fromkeys(engines, float("inf"))
+    for _ in range(repeat):
+        for name, lambdas in engines.items():
+            def run(lambdas: Lambdas = lambdas) -> None:
+                for e_pos, e_vel in steps:
+                    lambdas(e_pos, e_vel)
+
+            best[name] = min(best[name], timeit.timeit(run, number=number))
+    return {name: t / (number * len(steps)) * 1e6 for name, t in best.items()}
+
+
+def numpy_fallback(schedule: Any) -> Lambdas:
+    """``schedule.lambdas`` forced onto the numpy path (as without numba)."""
+
+    def lambdas(e_pos: np.ndarray, e_vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        saved = engine._kernel_module
+        engine._kernel_module = lambda: None  # type: ignore[assignment]
+        try:
+            return schedule.lambdas(e_pos, e_vel)
+        finally:
+            engine._kernel_module = saved  # type: ignore[assignment]
+
+    return lambdas
+
+
+def skfuzzy_lambdas(schedule: Any) -> Lambdas | None:
+    """The schedule rebuilt as two scikit-fuzzy control systems, or None if not installed.
+
+    Inputs are sampled on 2001 points of [-1, 1] (scikit-fuzzy interpolates memberships
+    linearly between them), outputs on the note's 100 points of [0, 1]; rules are MIN
+    (AND), implication MIN, aggregation MAX, defuzzification centroid.
+    """
+    try:
+        from skfuzzy import control as ctrl
+    except ImportError:
+        return None
+    pos, vel = schedule.position_system, schedule.velocity_system
+    u = np.linspace(-1.0, 1.0, 2001)
+    y = pos.output_grid
+
+    def antecedent(name: str) -> Any:
+        a = ctrl.Antecedent(u, name)
+        for s in pos.input_sets[0]:
+            a[s.name] = s(u)
+        return a
+
+    def consequent(name: str, sets: tuple) -> Any:
+        c = ctrl.Consequent(y, name, defuzzify_method="centroid")
+        for s in sets:
+            c[s.name] = s(y)
+        return c
+
+    u_pos, u_vel, u_d = antecedent("u_pos"), antecedent("u_vel"), antecedent("u_d")
+    lam_p = consequent("lam_p", pos.output_sets)
+    lam_d = consequent("lam_d", vel.output_sets)
+    rules_p = [ctrl.Rule(u_pos[INPUT_NAMES[i]] & u_vel[INPUT_NAMES[j]], lam_p[name])
+               for i, row in enumerate(TABLE_1) for j, name in enumerate(row)]
+    rules_d = [ctrl.Rule(u_d[INPUT_NAMES[i]], lam_d[name]) for i, name in enumerate(TABLE_2)]
+    sim_p = ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules_p), cache=False)
+    sim_d = ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules_d), cache=False)
+    g_pos, g_vel = schedule.position_input_gains
+    g_d = schedule.velocity_input_gain
+
+    def lambdas(e_pos: np.ndarray, e_vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        out_p, out_d = [], []
+        for ep, ev in zip(e_pos, e_vel, strict=True):
+            sim_p.input["u_pos"] = float(np.clip(g_pos * ep, -1, 1))
+            sim_p.input["u_vel"] = float(np.clip(g_vel * ev, -1, 1))
+            sim_p.compute()
+            out_p.append(sim_p.output["lam_p"])
+            sim_d.input["u_d"] = float(np.clip(g_d * ev, -1, 1))
+            sim_d.compute()
+            out_d.append(sim_d.output["lam_d"])
+        return np.array(out_p), np.array(out_d)
+
+    return lambdas
+
+
+def pyfuzzylite_lambdas(schedule: Any) -> Lambdas | None:
+    """The schedule in pyfuzzylite (MIN/MIN, MAX aggregation, centroid on 100 points).
+
+    Gaussian shoulders are ``GaussianProduct`` terms with a flat side; None if pyfuzzylite
+    does not import.
+    """
+    try:
+        import fuzzylite as fl
+    except ImportError:
+        return None
+    pos, vel = schedule.position_system, schedule.velocity_system
+
+    def term(s: Any) -> Any:
+        if s.type == "gauss":
+            return fl.Gaussian(s.name, s.center, s.sigma)
+        if s.type == "gauss-left-shoulder":
+            return fl.GaussianProduct(s.name, s.center - 10.0, s.sigma, s.center, s.sigma)
+        return fl.GaussianProduct(s.name, s.center, s.sigma, s.center + 10.0, s.sigma)
+
+    def inputs(*names: str) -> list:
+        return [fl.InputVariable(n, minimum=-1.0, maximum=1.0,
+                                 terms=[term(s) for s in pos.input_sets[0]]) for n in names]
+
+    def output(sets: tuple) -> Any:
+        return fl.OutputVariable("lam", minimum=0.0, maximum=1.0, aggregation=fl.Maximum(),
+                                 defuzzifier=fl.Centroid(100), terms=[term(s) for s in sets])
+
+    def block(rules: list[str]) -> Any:
+        return fl.RuleBlock(conjunction=fl.Minimum(), implication=fl.Minimum(),
+                            activation=fl.General(), rules=[fl.Rule.create(r) for r in rules])
+
+    engine_p = fl.Engine(
+        input_variables=inputs("u_pos", "u_vel"), output_variables=[output(pos.output_sets)],
+        rule_blocks=[block([f"if u_pos is {INPUT_NAMES[i]} and u_vel is {INPUT_NAMES[j]} "
+                            f"then lam is {name}"
+                            for i, row in enumerate(TABLE_1) for j, name in enumerate(row)])])
+    engine_d = fl.Engine(
+        input_variables=inputs("u_d"), output_variables=[output(vel.output_sets)],
+        rule_blocks=[block([f"if u_d is {INPUT_NAMES[i]} then lam is {name}"
+                            for i, name in enumerate(TABLE_2)])])
+    assert {t.name for t in engine_p.output_variables[0].terms} == set(POSITION_OUTPUT_NAMES)
+    assert {t.name for t in engine_d.output_variables[0].terms} == set(VEL_NAMES)
+    g_pos, g_vel = schedule.position_input_gains
+    g_d = schedule.velocity_input_gain
+    p_in = engine_p.input_variables
+    d_in = engine_d.input_variables[0]
+    p_out, d_out = engine_p.output_variables[0], engine_d.output_variables[0]
+
+    def lambdas(e_pos: np.ndarray, e_vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        out_p, out_d = [], []
+        for ep, ev in zip(e_pos, e_vel, strict=True):
+            p_in[0].value = float(np.clip(g_pos * ep, -1, 1))
+            p_in[1].value = float(np.clip(g_vel * ev, -1, 1))
+            engine_p.process()
+            out_p.append(np.asarray(p_out.value).item())
+            d_in.value = float(np.clip(g_d * ev, -1, 1))
+            engine_d.process()
+            out_d.append(np.asarray(d_out.value).item())
+        return np.array(out_p), np.array(out_d)
+
+    return lambdas
+
+
+def deviation(lambdas: Lambdas, reference: Lambdas, steps: list) -> float:
+    """Largest |lambda - lambda_reference| over the steps and the four lambdas."""
+    worst = 0.0
+    for e_pos, e_vel in steps:
+        got, ref = lambdas(e_pos, e_vel), reference(e_pos, e_vel)
+        worst = max(worst, float(np.max(np.abs(np.concatenate(got) - np.concatenate(ref)))))
+    return worst
+
+
+def bench_fuzzy(quick: bool = False) -> dict[str, Any]:
+    """Microseconds per control step (lambda1..lambda4) of every engine, and deviations.
+
+    Each time is the best of several timing runs over errors typical of a run.
     """
     schedule = note_gain_schedule()
-    rng = np.random.default_rng(0)
-    steps = [(rng.normal(0.0, 0.05, 2), rng.normal(0.0, 0.5, 2)) for _ in range(64)]
+    steps = control_steps(64)
+    few = steps[:4] if quick else steps[:8]
+    repeat = 3 if quick else 7
+    ours = schedule.lambdas
+    result: dict[str, Any] = {"fuzzy_kernel": engine.active_kernel()}
+    both = time_side_by_side({"ours": ours, "numpy": numpy_fallback(schedule)}, steps,
+                             repeat * 3, 5 if quick else 20)
+    result["fuzzy_eval_us"], result["fuzzy_numpy_us"] = both["ours"], both["numpy"]
+    result["fuzzy_numpy_deviation"] = deviation(numpy_fallback(schedule), ours, steps)
 
-    def fast() -> None:
-        for e_pos, e_vel in steps:
-            schedule.lambdas(e_pos, e_vel)
+    def literal(e_pos: np.ndarray, e_vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        lam_p, lam_d = fuzzy_literal.lambdas(schedule, e_pos, e_vel)
+        return np.array(lam_p), np.array(lam_d)
 
-    def literal() -> None:
-        for e_pos, e_vel in steps[:4]:
-            fuzzy_literal.lambdas(schedule, e_pos, e_vel)
+    result["fuzzy_literal_us"] = time_per_step(literal, few, max(1, repeat // 2), 1)
+    result["fuzzy_literal_deviation"] = deviation(literal, ours, few)
+    for name, build in (("skfuzzy", skfuzzy_lambdas), ("pyfuzzylite", pyfuzzylite_lambdas)):
+        result[f"fuzzy_{name}_us"] = None
+        try:
+            other = build(schedule)
+            if other is None:
+                continue
+            result[f"fuzzy_{name}_deviation"] = deviation(other, ours, steps[:16])
+            result[f"fuzzy_{name}_us"] = time_per_step(other, few, max(1, repeat // 2), 1)
+        except Exception as exc:  # a broken install is a result, not a crash
+            result[f"fuzzy_{name}_error"] = f"{type(exc).__name__}: {exc}"
+    for name in ("literal", "numpy", "skfuzzy", "pyfuzzylite"):
+        other_us = result.get(f"fuzzy_{name}_us")
+        result[f"fuzzy_speedup_vs_{name}"] = (
+            None if other_us is None else other_us / result["fuzzy_eval_us"])
+    return result
 
-    fast_us = min(timeit.repeat(fast, number=20, repeat=repeat)) / (20 * len(steps)) * 1e6
-    literal_us = min(timeit.repeat(literal, number=1, repeat=max(1, repeat // 2))) / 4 * 1e6
-    return {"fast_us": fast_us, "literal_us": literal_us, "speedup": literal_us / fast_us}
+
+def report(result: dict[str, Any]) -> list[str]:
+    """Lines of text for the printed table."""
+    ours = result["fuzzy_eval_us"]
+    lines = [f"fuzzy step, all four lambdas (ours: {result['fuzzy_kernel']} kernel)",
+             f"  {'engine':<28} {'us/step':>10} {'x ours':>9} {'max |dlambda|':>14}",
+             f"  {'ours':<28} {ours:10.2f} {1.0:9.0f} {0.0:14.1e}"]
+    for name, label in (("numpy", "ours, numpy fallback"), ("literal", "literal (tests)"),
+                        ("skfuzzy", "scikit-fuzzy ControlSystem"),
+                        ("pyfuzzylite", "pyfuzzylite")):
+        us = result.get(f"fuzzy_{name}_us")
+        if us is None:
+            why = result.get(f"fuzzy_{name}_error", "not installed")
+            lines.append(f"  {label:<28} {'-':>10}  ({why})")
+            continue
+        dev = result.get(f"fuzzy_{name}_deviation", float("nan"))
+        lines.append(f"  {label:<28} {us:10.1f} {us / ours:9.0f} {dev:14.1e}")
+    return lines
 
 
 if __name__ == "__main__":
-    result = bench_fuzzy()
-    print(f"fast engine : {result['fast_us']:9.1f} us per control step (4 lambdas)")
-    print(f"literal     : {result['literal_us']:9.1f} us per control step")
-    print(f"speed-up    : {result['speedup']:9.0f} x")
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repetitions")
+    print("\n".join(report(bench_fuzzy(parser.parse_args().quick))))

@@ -1,78 +1,323 @@
-"""Benchmarks measured in one run on this machine: fuzzy engine and the note's nominal run.
+"""flexarm's benchmarks, measured in one run on this machine, side by side.
 
-Prints ratios, never asserts a time (machines here are shared and noisy)::
+1. the fuzzy adaptation, all four lambdas of one control step: ours (compiled and numpy),
+   the literal algorithm of the note, scikit-fuzzy and pyfuzzylite (fuzzy_bench.py);
+2. one right-hand-side evaluation of the closed loop, broken into its parts;
+3. the note's nominal 60 s fuzzy run (wall time, real-time factor, path accuracy);
+4. each of the 9 runs of ``flexarm reproduce`` (and, without --quick, the command itself);
+5. a work-precision table of the nominal fuzzy run (integrator and tolerance against
+   error to a tight reference), which justifies the default;
+6. a batch of robustness runs over the joint stiffness through a process pool.
 
-    python benchmarks/run.py [--json FILE]
+Prints ratios and never asserts a time (the machine is shared; the load average is
+recorded beside the numbers)::
+
+    PYTHONPATH=. python benchmarks/run.py [--quick] [--json FILE]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
 import time
+import timeit
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from fuzzy_bench import bench_fuzzy
+from fuzzy_bench import report as fuzzy_report
 
 from flexarm import (
     FlexibleJointArm,
     FuzzyAdaptiveController,
     LinearJoints,
+    ReferenceModel,
     load_arm,
     simulate,
     square,
 )
+from flexarm.fuzzy import engine
+from flexarm.metrics import evaluate
+from flexarm.reproduce import CONTROLLERS, PLANTS, run_scenario
+from flexarm.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def bench_nominal(repeat: int = 3) -> dict[str, float]:
-    """Wall time of the note's nominal 60 s fuzzy run (best of ``repeat``), and its path
-    agreement with a tight-tolerance run."""
-    plant = FlexibleJointArm(load_arm(), LinearJoints(500.0, 1.0))
-    walls, result = [], None
+def nominal_plant(stiffness: float = 500.0) -> FlexibleJointArm:
+    """The note's arm with linear joints k [N·m/rad] and J_m = 1 kg·m²."""
+    return FlexibleJointArm(load_arm(), LinearJoints(stiffness, 1.0))
+
+
+def bench_rhs(quick: bool) -> dict[str, Any]:
+    """Microseconds of one right-hand side of the nominal fuzzy loop, and of its parts.
+
+    The parts are timed alone at the same state (mid-side, t = 7 s): dynamics (the plant's
+    accelerations), kinematics (``Arm.terms``, Pinocchio's pass included; Pinocchio alone
+    beside it), fuzzy (the four lambdas), the rest of the controller, reference (the
+    trajectory and the reference model) and bookkeeping (the rest: the Observation, the
+    divergence test, slicing and concatenation).
+    """
+    import pinocchio as pin
+
+    from flexarm.simulate import _ClosedLoop
+
+    plant = nominal_plant()
+    run = simulate(plant, FuzzyAdaptiveController(), square(), duration=8.0)
+    controller = FuzzyAdaptiveController().bind(plant, square())
+    A, B = ReferenceModel().matrices(2)
+    loop = _ClosedLoop(plant, controller, square(), A, B)
+    i = 700
+    x = np.concatenate([run.q[i], run.dq[i], run.qm[i], run.dqm[i], run.y_ref[i]])
+    t = float(run.t[i])
+    x_plant, x_ref, z = x[:8], x[8:12], np.zeros(0)
+    obs = loop.observe(t, x_plant, x_ref)
+    tau = controller.torque(obs, z)
+    e_pos, e_vel = obs.y_ref[:2] - obs.arm.position, obs.y_ref[2:] - obs.arm.velocity
+    arm, q, dq = plant.arm, x_plant[:2], x_plant[2:4]
+    # many short timing runs: the best one is the least disturbed by other jobs
+    number, repeat = (1000, 5) if quick else (2000, 30)
+
+    def us(f: Any) -> float:
+        return min(timeit.repeat(f, number=number, repeat=repeat)) / number * 1e6
+
+    total = us(lambda: loop.rhs(t, x))
+    parts = {
+        "dynamics": us(lambda: plant.accelerations(obs.arm, x_plant, tau)),
+        "kinematics": us(lambda: arm.terms(q, dq)),
+        "fuzzy": us(lambda: controller.schedule.lambdas(e_pos, e_vel)),
+        "controller_rest": us(lambda: controller.torque(obs, z)),
+        "reference": us(lambda: loop._AB @ np.concatenate([x_ref, *loop.desired(t)])),
+    }
+    parts["controller_rest"] -= parts["fuzzy"]
+    parts["bookkeeping"] = total - sum(parts.values())
+    return {
+        "rhs_eval_us": total,
+        "rhs_parts_us": parts,
+        "pinocchio_all_terms_us": us(lambda: pin.computeAllTerms(arm.model, arm._data, q, dq)),
+    }
+
+
+def bench_nominal(repeat: int) -> dict[str, Any]:
+    """The note's nominal 60 s fuzzy run: best wall time of ``repeat``, and its accuracy.
+
+    The same run on the numpy fuzzy path (as without numba) alternates with it, so that
+    the other jobs of the machine weigh on both alike.
+    """
+    plant = nominal_plant()
+    walls, numpy_walls, result = [], [], None
+    compiled = engine._kernel_module
     for _ in range(repeat):
         start = time.perf_counter()
         result = simulate(plant, FuzzyAdaptiveController(), square())
         walls.append(time.perf_counter() - start)
+        engine._kernel_module = lambda: None  # type: ignore[assignment]
+        try:
+            start = time.perf_counter()
+            simulate(plant, FuzzyAdaptiveController(), square())
+            numpy_walls.append(time.perf_counter() - start)
+        finally:
+            engine._kernel_module = compiled  # type: ignore[assignment]
+    assert result is not None
     tight = simulate(
         plant, FuzzyAdaptiveController(), square(), rtol=1e-9, atol=1e-11, method="DOP853"
     )
-    gap = float(np.max(np.linalg.norm(result.position - tight.position, axis=1)))
     wall = min(walls)
     return {
+        "nominal_wall_numpy_fuzzy_s": min(numpy_walls),
         "nominal_wall_s": wall,
         "nominal_realtime_factor": 60.0 / wall,
         "nominal_rhs_evaluations": result.rhs_evaluations,
-        "wall_per_evaluation_us": result.wall_time_s / result.rhs_evaluations * 1e6,
-        "path_gap_vs_tight_m": gap,
+        "nominal_wall_per_evaluation_us": wall / result.rhs_evaluations * 1e6,
+        "nominal_path_gap_vs_tight_m": float(
+            np.max(np.linalg.norm(result.position - tight.position, axis=1))),
         "tight_rhs_evaluations": tight.rhs_evaluations,
     }
 
 
+def bench_reproduce_runs(quick: bool) -> dict[str, Any]:
+    """Each of the 9 runs of ``flexarm reproduce``: wall, evaluations, real-time factor.
+
+    With ``quick`` the runs last 15 s (one side of the square) instead of 60 s.
+    """
+    rows = []
+    for plant in PLANTS:
+        for controller in CONTROLLERS:
+            scenario = load_scenario(plant).with_controller(controller)
+            if quick:
+                scenario = scenario.with_values("simulation", duration=15.0)
+            start = time.perf_counter()
+            result, metrics = run_scenario(scenario)
+            wall = time.perf_counter() - start
+            rows.append({
+                "run": f"{controller}/{plant}",
+                "wall_s": wall,
+                "simulation_wall_s": result.wall_time_s,
+                "rhs_evaluations": result.rhs_evaluations,
+                "realtime_factor": float(result.t[-1]) / wall,
+                "wall_per_evaluation_us": wall / result.rhs_evaluations * 1e6,
+                "overshoot_m": list(metrics.overshoot_per_corner_m),
+            })
+    return {"reproduce_runs": rows,
+            "reproduce_runs_wall_s": sum(r["wall_s"] for r in rows)}
+
+
+def bench_reproduce_command() -> dict[str, Any]:
+    """Wall time of the whole command, figures included (a fresh process)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-m", "flexarm.cli", "reproduce", "--out", str(Path(tmp) / "x"),
+             "--overwrite", "--no-sensitivity"],
+            check=True, capture_output=True, cwd=ROOT,
+            env={**os.environ, "PYTHONPATH": str(ROOT)})
+        return {"reproduce_wall_s": time.perf_counter() - start}
+
+
+WORK_PRECISION = (("RK45", 1e-3), ("RK45", 1e-4), ("RK45", 1e-5), ("RK45", 1e-6),
+                  ("DOP853", 1e-4), ("RK23", 1e-4), ("LSODA", 1e-4), ("LSODA", 1e-5))
+
+
+def bench_work_precision(quick: bool) -> dict[str, Any]:
+    """Integrators and tolerances (atol = rtol / 100) of the nominal fuzzy run.
+
+    Error: the largest distance between the end-effector paths of the run and of a DOP853
+    run at rtol 1e-10 (1e-8 with ``quick``), atol = rtol / 100.
+    """
+    plant = nominal_plant()
+    ref_rtol = 1e-8 if quick else 1e-10
+    start = time.perf_counter()
+    ref = simulate(plant, FuzzyAdaptiveController(), square(), rtol=ref_rtol,
+                   atol=ref_rtol / 100, method="DOP853")
+    ref_wall = time.perf_counter() - start
+    rows = []
+    cases = WORK_PRECISION[:3] + WORK_PRECISION[4:5] if quick else WORK_PRECISION
+    for method, rtol in cases:
+        start = time.perf_counter()
+        r = simulate(plant, FuzzyAdaptiveController(), square(), rtol=rtol, atol=rtol / 100,
+                     method=method)
+        wall = time.perf_counter() - start
+        gap = float(np.max(np.linalg.norm(r.position - ref.position, axis=1)))
+        rows.append({"method": method, "rtol": rtol, "rhs_evaluations": r.rhs_evaluations,
+                     "wall_s": wall, "path_error_mm": gap * 1e3})
+    return {"work_precision": rows,
+            "work_precision_reference": {"method": "DOP853", "rtol": ref_rtol,
+                                         "rhs_evaluations": ref.rhs_evaluations,
+                                         "wall_s": ref_wall}}
+
+
+def robustness_run(stiffness: float) -> dict[str, float]:
+    """One run of the batch: the nominal fuzzy run with joint stiffness k [N·m/rad]."""
+    result = simulate(nominal_plant(stiffness), FuzzyAdaptiveController(), square())
+    metrics = evaluate(result, square())
+    return {"stiffness": stiffness, "max_overshoot_m": max(metrics.overshoot_per_corner_m),
+            "rms_path_error_m": metrics.rms_path_error_m,
+            "rhs_evaluations": result.rhs_evaluations}
+
+
+def bench_batch(quick: bool, workers: int = 2) -> dict[str, Any]:
+    """A batch of robustness runs (k from 200 to 1000 N·m/rad) through a process pool.
+
+    The pool is the fastest path for many independent runs of the same arm: each run
+    keeps its own adaptive steps (so it is the same as alone), and the workers share
+    nothing. The serial rate is measured on the first few runs for the ratio.
+    """
+    ks = np.linspace(200.0, 1000.0, 8 if quick else 64).tolist()
+    serial = ks[:2] if quick else ks[:6]
+    start = time.perf_counter()
+    for k in serial:
+        robustness_run(k)
+    serial_rate = len(serial) / (time.perf_counter() - start)
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        list(pool.map(robustness_run, ks[:workers]))  # start the workers
+        start = time.perf_counter()
+        rows = list(pool.map(robustness_run, ks))
+        wall = time.perf_counter() - start
+    return {
+        "batch_runs": len(ks),
+        "batch_workers": workers,
+        "batch_wall_s": wall,
+        "batch_runs_per_s": len(ks) / wall,
+        "batch_serial_runs_per_s": serial_rate,
+        "batch_overshoot_range_m": [min(r["max_overshoot_m"] for r in rows),
+                                    max(r["max_overshoot_m"] for r in rows)],
+    }
+
+
+def machine() -> dict[str, Any]:
+    """What the numbers were measured on, and how loaded it was."""
+    import numba
+    import pinocchio
+    import scipy
+
+    return {"cpus": os.cpu_count(), "python": platform.python_version(),
+            "numpy": np.__version__, "scipy": scipy.__version__,
+            "pinocchio": pinocchio.__version__, "numba": numba.__version__,
+            "load_average_start": list(os.getloadavg())}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true",
+                        help="CI-sized: fewer repetitions, 15 s reproduce runs, 8 batch runs")
     parser.add_argument("--json", type=Path, help="also write the numbers to this file")
     args = parser.parse_args()
-    fuzzy = bench_fuzzy()
-    nominal = bench_nominal()
-    print(
-        f"fuzzy step (4 lambdas): fast {fuzzy['fast_us']:.1f} us, literal "
-        f"{fuzzy['literal_us']:.0f} us -> {fuzzy['speedup']:.0f}x faster"
-    )
-    print(
-        f"nominal 60 s fuzzy run: {nominal['nominal_wall_s']:.2f} s wall "
-        f"(real-time factor {nominal['nominal_realtime_factor']:.0f}), "
-        f"{nominal['nominal_rhs_evaluations']} evaluations "
-        f"(~{nominal['wall_per_evaluation_us']:.0f} us of wall each, sampling included); "
-        "path within "
-        f"{nominal['path_gap_vs_tight_m'] * 1e3:.3f} mm of a rtol 1e-9 DOP853 run"
-    )
+    quick = args.quick
+    numbers: dict[str, Any] = {"quick": quick, "machine": machine()}
+    numbers.update(bench_fuzzy(quick))
+    print("\n".join(fuzzy_report(numbers)))
+
+    numbers.update(bench_rhs(quick))
+    print(f"\none right-hand side of the nominal fuzzy loop: {numbers['rhs_eval_us']:.1f} us "
+          f"(Pinocchio's computeAllTerms alone: {numbers['pinocchio_all_terms_us']:.2f} us)")
+    for part, us in numbers["rhs_parts_us"].items():
+        print(f"  {part:<16} {us:6.2f} us  {us / numbers['rhs_eval_us']:5.0%}")
+
+    numbers.update(bench_nominal(2 if quick else 9))
+    print(f"\nnominal 60 s fuzzy run: {numbers['nominal_wall_s']:.3f} s wall, real-time factor "
+          f"{numbers['nominal_realtime_factor']:.0f}, {numbers['nominal_rhs_evaluations']} "
+          f"evaluations ({numbers['nominal_wall_per_evaluation_us']:.0f} us of wall each, "
+          f"sampling included); path within {numbers['nominal_path_gap_vs_tight_m'] * 1e3:.3f}"
+          " mm of a rtol 1e-9 DOP853 run")
+    print(f"  the same run on the numpy fuzzy fallback (no numba): "
+          f"{numbers['nominal_wall_numpy_fuzzy_s']:.3f} s")
+
+    numbers.update(bench_reproduce_runs(quick))
+    print(f"\nthe 9 runs of flexarm reproduce{' (15 s each)' if quick else ''}:")
+    print(f"  {'run':<18} {'wall [s]':>9} {'evals':>7} {'x real time':>12} {'us/eval':>8}")
+    for r in numbers["reproduce_runs"]:
+        print(f"  {r['run']:<18} {r['wall_s']:9.2f} {r['rhs_evaluations']:7d} "
+              f"{r['realtime_factor']:12.0f} {r['wall_per_evaluation_us']:8.0f}")
+    print(f"  {'all 9':<18} {numbers['reproduce_runs_wall_s']:9.2f}")
+    if not quick:
+        numbers.update(bench_reproduce_command())
+        print(f"  flexarm reproduce --no-sensitivity (figures included, fresh process): "
+              f"{numbers['reproduce_wall_s']:.1f} s")
+
+    numbers.update(bench_work_precision(quick))
+    ref = numbers["work_precision_reference"]
+    print(f"\nwork-precision, nominal fuzzy run (reference {ref['method']} rtol {ref['rtol']:g}, "
+          f"{ref['rhs_evaluations']} evaluations, {ref['wall_s']:.1f} s):")
+    print(f"  {'method':<7} {'rtol':>6} {'evals':>7} {'wall [s]':>9} {'path error [mm]':>16}")
+    for r in numbers["work_precision"]:
+        print(f"  {r['method']:<7} {r['rtol']:6.0e} {r['rhs_evaluations']:7d} {r['wall_s']:9.3f} "
+              f"{r['path_error_mm']:16.4f}")
+
+    numbers.update(bench_batch(quick))
+    print(f"\nbatch: {numbers['batch_runs']} robustness runs (k = 200..1000 N·m/rad) over "
+          f"{numbers['batch_workers']} processes: {numbers['batch_runs_per_s']:.2f} runs/s "
+          f"({numbers['batch_serial_runs_per_s']:.2f} runs/s in one process)")
+    numbers["machine"]["load_average_end"] = list(os.getloadavg())
+    print(f"\nload average (1, 5, 15 min): start {numbers['machine']['load_average_start']}, "
+          f"end {numbers['machine']['load_average_end']} on {os.cpu_count()} cores")
     if args.json:
-        numbers = {
-            "fuzzy_eval_us": fuzzy["fast_us"],
-            "fuzzy_literal_us": fuzzy["literal_us"],
-            **nominal,
-        }
         args.json.write_text(json.dumps(numbers, indent=2) + "\n")
 
 

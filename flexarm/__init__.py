@@ -7,7 +7,7 @@ adaptation (:mod:`.fuzzy`) inside the controllers (:mod:`.controllers`), integra
 the simulator (:mod:`.simulate`) and judged by the metrics (:mod:`.metrics`).
 """
 
-from flexarm.arm import Arm, load_arm, shipped_urdf
+from flexarm.arm import Arm, load_arm, load_example_arm, shipped_urdf
 from flexarm.controllers import (
     Controller,
     FuzzyAdaptiveController,
@@ -17,11 +17,12 @@ from flexarm.controllers import (
     SpongController,
 )
 from flexarm.errors import FlexarmError
+from flexarm.ik import check_reachable
 from flexarm.joints import JointModel, LinearJoints, NonlinearJoints
 from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
 from flexarm.simulate import SimulationResult, simulate
-from flexarm.trajectory import Circle, Polyline, Trajectory, square
+from flexarm.trajectory import Circle, Plane, Polyline, Trajectory, square
 
 __all__ = [
     "Arm",
@@ -34,6 +35,7 @@ __all__ = [
     "LinearJoints",
     "NonlinearJoints",
     "Observation",
+    "Plane",
     "PDController",
     "PassiveController",
     "Polyline",
@@ -41,7 +43,9 @@ __all__ = [
     "SimulationResult",
     "SpongController",
     "Trajectory",
+    "check_reachable",
     "load_arm",
+    "load_example_arm",
     "shipped_urdf",
     "simulate",
     "square",

@@ -359,11 +359,12 @@ def _fallback_visuals(arm: Arm) -> pin.GeometryModel:
 def _visual_model(arm: Arm, where: str) -> tuple[pin.GeometryModel, bool]:
     """The URDF's visuals, or the chain fallback if it has none (flag True)."""
     try:
-        visuals = pin.buildGeomFromUrdf(
-            arm.model, str(arm.urdf), pin.GeometryType.VISUAL, package_dirs=[str(arm.urdf.parent)]
-        )
+        # the checked text of load_arm: mesh paths already resolved and kept inside the
+        # URDF's folder and package directories (flexarm.urdf_safety)
+        visuals = pin.buildGeomFromUrdfString(arm.model, arm.urdf_xml, pin.GeometryType.VISUAL)
     except (RuntimeError, ValueError, OSError) as exc:
-        raise ExportError(f"{where}: cannot load the visuals of {arm.urdf}: {exc}") from exc
+        reason = " ".join(str(exc).split())  # coal's mesh-loader messages span lines
+        raise ExportError(f"{where}: cannot load the visuals of {arm.urdf}: {reason}") from exc
     if visuals.ngeoms == 0:
         return _fallback_visuals(arm), True
     return visuals, False

@@ -2,15 +2,24 @@
 
 Pinocchio supplies everything on the link side of Eq. (1) and the output map of
 Eqs. (3)-(5): the inertia matrix M(q) (CRBA), the centrifugal-Coriolis matrix C(q, q̇),
-the end-effector Jacobian J(q) and the forward kinematics Ω(q). Motors and springs are
-not part of the Pinocchio model (they live in :mod:`flexarm.joints`); in particular the
-motor inertia is *not* put in ``model.armature``, which would add it to the link inertia.
+the gravity torque g(q) (zero unless switched on), the end-effector Jacobian J(q) and the
+forward kinematics Ω(q). Motors and springs are not part of the Pinocchio model (they
+live in :mod:`flexarm.joints`); in particular the motor inertia is *not* put in
+``model.armature``, which would add it to the link inertia.
 
-The arm is a space robot: gravity is switched off in the Pinocchio model.
+Any serial arm of revolute (or continuous) joints loads (:func:`load_arm`, docs/arms.md):
+fixed joints and side branches of fixed joints are allowed, other joint types only when
+locked. The file is read once and checked by :mod:`flexarm.urdf_safety` (no DTD, capped
+sizes, physical inertias, mesh paths inside the allowed folders) before Pinocchio parses
+that same text. The note's arm is a space robot: gravity is off unless asked for.
 """
 
 from __future__ import annotations
 
+import copy
+import importlib.metadata
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -19,6 +28,7 @@ import numpy as np
 import pinocchio as pin
 
 from flexarm.errors import UrdfError
+from flexarm.urdf_safety import UrdfDocument, read_urdf, resolve_mesh
 
 #: The note's arm, with point masses at the distal link ends (MISSION.md, "Arm").
 DEFAULT_URDF = "two_link_planar.urdf"
@@ -26,6 +36,12 @@ DEFAULT_URDF = "two_link_planar.urdf"
 _REVOLUTE = {"JointModelRZ", "JointModelRY", "JointModelRX", "JointModelRevoluteUnaligned"}
 _AXIS_ROWS = {0: (1, 2), 1: (0, 2), 2: (0, 1)}  # rotation axis -> task rows of a planar arm
 _PARALLEL_TOL = 1e-9
+#: Joint types an arm may have (others only when locked); continuous joints become
+#: revolute joints with a ±1e9 rad range (same dynamics, one angle per joint).
+ARM_JOINT_TYPES = ("revolute", "continuous", "fixed")
+_CONTINUOUS_RANGE = "1e9"  # rad
+#: Standard gravity [m/s²] along −z when ``load_arm(gravity=True)`` (Pinocchio's default).
+STANDARD_GRAVITY = 9.81
 
 
 def shipped_urdf(name: str = DEFAULT_URDF) -> Path:
@@ -70,17 +86,31 @@ class Arm:
     ``q`` [rad] and velocities ``dq`` [rad/s] as arrays of shape (nq,).
 
     Attributes:
-        model: the Pinocchio model (gravity zero).
+        model: the Pinocchio model (``model.gravity`` zero unless loaded with gravity).
         urdf: the URDF file it was built from.
         end_effector: name of the end-effector frame.
         task: the task space (planar arms: the plane normal to their parallel axes).
         joint_names: names of the actuated joints, base to tip.
+        package_dirs: folders ``package://`` mesh paths were resolved against.
+        urdf_xml: the URDF text Pinocchio parsed: the checked file with continuous joints
+            as revolute ones and every mesh path replaced by the absolute path it resolved
+            to (build visuals from this, ``pin.buildGeomFromUrdfString``, not from the file).
     """
 
-    def __init__(self, model: pin.Model, urdf: Path, end_effector: str) -> None:
+    def __init__(
+        self,
+        model: pin.Model,
+        urdf: Path,
+        end_effector: str,
+        *,
+        package_dirs: tuple[Path, ...] = (),
+        urdf_xml: str | None = None,
+    ) -> None:
         self.model = model
         self.urdf = urdf
         self.end_effector = end_effector
+        self.package_dirs = tuple(package_dirs)
+        self.urdf_xml = urdf_xml
         self._data = model.createData()
         self._frame = model.getFrameId(end_effector)
         self.joint_names = tuple(model.names[1:])
@@ -92,6 +122,16 @@ class Arm:
     def nq(self) -> int:
         """Number of joints n."""
         return int(self.model.nq)
+
+    @property
+    def gravity(self) -> np.ndarray:
+        """Gravity acceleration of the model [m/s²], world frame, shape (3,)."""
+        return np.array(self.model.gravity.linear)
+
+    @property
+    def has_gravity(self) -> bool:
+        """True when gravity is switched on (any non-zero component)."""
+        return bool(np.any(self.model.gravity.linear != 0.0))
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Link inertia matrix M(q) of Eq. (1) [kg·m²], by Pinocchio's CRBA."""
@@ -117,8 +157,18 @@ class Arm:
         return pin.computeCoriolisMatrix(self.model, self._data, q, dq).copy()
 
     def nonlinear_effects(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """C(q, q̇) q̇ [N·m] (plus g(q), which is zero here), by Pinocchio's RNEA."""
+        """C(q, q̇) q̇ + g(q) [N·m], by Pinocchio's RNEA (g = 0 without gravity)."""
         return pin.nonLinearEffects(self.model, self._data, q, dq).copy()
+
+    def gravity_torque(self, q: np.ndarray) -> np.ndarray:
+        """Gravity torque g(q) = ∂V/∂q [N·m], shape (n,); zeros without gravity.
+
+        The sign is that of Eq. (1) with gravity: M q̈ + C q̇ + g(q) − k δ = 0, so a
+        controller compensates it by adding +g(q) to its torque.
+        """
+        if not self.has_gravity:
+            return np.zeros(self.nq)
+        return pin.computeGeneralizedGravity(self.model, self._data, q).copy()
 
     def forward_kinematics(self, q: np.ndarray) -> np.ndarray:
         """End-effector task position Ω(q) of Eq. (4) [m], shape (m,)."""
@@ -131,28 +181,42 @@ class Arm:
         J = pin.computeFrameJacobian(
             self.model, self._data, q, self._frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         )
-        return J[self._rows].copy()
+        # Pinocchio returns a 1-D (6,) array for a single joint: keep the (6, n) shape.
+        return np.reshape(J, (6, self.model.nv))[self._rows].copy()
 
     def terms(self, q: np.ndarray, dq: np.ndarray) -> ArmTerms:
         """Everything one right-hand-side evaluation needs, from one Pinocchio pass.
 
         ``computeAllTerms`` fills M, C q̇, the joint Jacobians and the kinematics at once;
         this is the same arithmetic as the single-purpose methods above (a test holds them
-        equal) at a fraction of the Python overhead.
+        equal) at a fraction of the Python overhead. It runs in every right-hand side of a
+        simulation, so it makes no avoidable temporary (docs/performance.md).
         """
-        model, data = self.model, self._data
+        model, data, rows = self.model, self._data, self._rows
         pin.computeAllTerms(model, data, q, dq)
-        M = self._symmetric(data.M)
+        M = data.M.copy()
+        _mirror_upper(M, self._lower)
         placement = pin.updateFramePlacement(model, data, self._frame)
-        J = pin.getFrameJacobian(model, data, self._frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        J = J[self._rows]
-        return ArmTerms(
-            M=M,
-            h=data.nle.copy(),
-            J=J,
-            position=placement.translation[self._rows].copy(),
-            velocity=J @ dq,
-        )
+        # a single joint's Jacobian comes back 1-D: keep the (6, n) shape
+        J = pin.getFrameJacobian(model, data, self._frame, _LOCAL_WORLD_ALIGNED)
+        J = J.reshape(6, -1)[rows]
+        # fancy indexing copies: nothing returned aliases Pinocchio's data
+        return ArmTerms(M, data.nle.copy(), J, placement.translation[rows], J.dot(dq))
+
+
+_LOCAL_WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED  # for Arm.terms
+
+
+def _mirror_upper(M: np.ndarray, lower: tuple[np.ndarray, np.ndarray]) -> None:
+    """Copy the upper triangle of M onto its lower one, in place (for :meth:`Arm.terms`).
+
+    ``lower`` holds the strictly-lower indices; for n = 2 one scalar copy is several times
+    cheaper than the fancy indexing.
+    """
+    if M.shape[0] == 2:
+        M[1, 0] = M[0, 1]
+    elif M.shape[0] > 2:
+        M[lower] = M.T[lower]
 
 
 @dataclass(frozen=True)
@@ -161,7 +225,7 @@ class ArmTerms:
 
     Attributes:
         M: inertia matrix M(q) [kg·m²], (n, n).
-        h: C(q, q̇) q̇ [N·m], (n,).
+        h: C(q, q̇) q̇ + g(q) [N·m], (n,) (g = 0 without gravity).
         J: task Jacobian [m/rad], (m, n).
         position: end-effector task position [m], (m,).
         velocity: end-effector task velocity J q̇ [m/s], (m,).
@@ -174,29 +238,157 @@ class ArmTerms:
     velocity: np.ndarray
 
 
-def load_arm(urdf: str | Path | None = None, end_effector: str | None = None) -> Arm:
+def load_arm(
+    urdf: str | Path | None = None,
+    end_effector: str | None = None,
+    *,
+    gravity: bool | Sequence[float] = False,
+    package_dirs: Iterable[str | Path] = (),
+    allow_outside: bool = False,
+    locked_joints: Mapping[str, float] | Iterable[str] | None = None,
+) -> Arm:
     """Load a serial revolute arm from a URDF into Pinocchio.
 
     Args:
         urdf: path of the URDF; ``None`` loads the note's arm (``urdf/two_link_planar.urdf``).
-        end_effector: name of the frame whose origin is the end effector; ``None`` takes
-            the last frame of the model (the tip link of the shipped URDFs).
+        end_effector: name of the frame whose origin is the end effector (a link, or any
+            Pinocchio frame); ``None`` takes the last link moved by the last joint (the
+            tip link of the shipped URDFs, ``tool0`` of a UR5).
+        gravity: ``False`` (default, the note's space robot), ``True`` for standard
+            gravity −9.81 m/s² along the world z axis, or a vector [gx, gy, gz] [m/s²].
+            With gravity on, ``Arm.terms(q, dq).h`` includes g(q).
+        package_dirs: folders that hold the packages of ``package://`` mesh paths (the
+            folder *containing* the package folder, as for ROS). The URDF's own folder is
+            always searched.
+        allow_outside: accept mesh paths that resolve outside the URDF's folder and the
+            package directories (refused by default: an untrusted URDF could otherwise
+            make an animation embed any file of the disk).
+        locked_joints: joints to freeze, by name, with Pinocchio's
+            ``buildReducedModel``: a mapping name -> position [rad or m], or just names
+            (held at 0). Use it for the fingers (prismatic) of a gripper.
 
     Returns:
-        The arm, with gravity switched off (space robot).
+        The arm.
 
     Raises:
-        UrdfError: the file is missing or malformed, a joint is not revolute, the chain
-            branches, or the end-effector frame does not exist (the message lists the
-            frames that do).
+        UrdfError: the file is missing, unsafe or malformed (:mod:`flexarm.urdf_safety`);
+            a joint is neither revolute, continuous nor fixed (and not locked); the
+            actuated joints do not form one chain; a joint moves no mass; the
+            end-effector frame does not exist (the message lists the frames that do) or
+            does not move; a mesh path is a URL or outside the allowed folders; a
+            package directory does not exist; ``gravity`` is not a 3-vector.
     """
+    g = _gravity_vector(gravity)
     path = shipped_urdf() if urdf is None else Path(urdf)
-    if not path.is_file():
-        raise UrdfError(f"URDF file not found: {str(path)!r}")
+    dirs = tuple(Path(d).expanduser() for d in package_dirs)
+    for folder in dirs:
+        if not folder.is_dir():
+            raise UrdfError(f"package_dirs: {str(folder)!r} is not a folder")
+    doc = read_urdf(path)
+    locked = _locked(doc, locked_joints)
+    for name in doc.joints:
+        kind = doc.joint_type(name)
+        if kind not in ARM_JOINT_TYPES and name not in locked:
+            raise UrdfError(
+                f"{path}: joint {name!r} is {kind}; only revolute, continuous and fixed "
+                "joints are supported (freeze others with locked_joints=)"
+            )
+    xml = _pinocchio_xml(doc, dirs, allow_outside)
     try:
-        model = pin.buildModelFromUrdf(str(path))
-    except (RuntimeError, ValueError) as exc:
+        model = pin.buildModelFromXML(xml)
+    except Exception as exc:  # urdfdom's errors surface as several exception types
         raise UrdfError(f"{path}: Pinocchio cannot parse this URDF: {exc}") from exc
+    if locked:
+        model = _lock(model, locked, path)
+    _check_chain(model, doc, path)
+    frame = _end_effector(model, end_effector, path)
+    model.gravity.linear[:] = g
+    return Arm(model, path, frame, package_dirs=dirs, urdf_xml=xml)
+
+
+def _locked(
+    doc: UrdfDocument, locked_joints: Mapping[str, float] | Iterable[str] | None
+) -> dict[str, float | None]:
+    """Locked joints by name -> position (None: held at 0), names checked."""
+    if locked_joints is None:
+        return {}
+    if isinstance(locked_joints, str):
+        locked_joints = [locked_joints]
+    if isinstance(locked_joints, Mapping):
+        locked: dict[str, float | None] = {}
+        for key, value in locked_joints.items():
+            try:
+                locked[str(key)] = float(value)
+            except (TypeError, ValueError):
+                raise UrdfError(
+                    f"{doc.path}: locked_joints: {key!r} must be a position in rad or m, "
+                    f"got {value!r}"
+                ) from None
+    else:
+        locked = {str(name): None for name in locked_joints}
+    for name, value in locked.items():
+        if name not in doc.joints:
+            raise UrdfError(
+                f"{doc.path}: locked_joints: no joint named {name!r}; joints are: "
+                f"{', '.join(doc.joints)}"
+            )
+        if doc.joint_type(name) == "fixed":
+            raise UrdfError(f"{doc.path}: locked_joints: joint {name!r} is already fixed")
+        if value is not None and not np.isfinite(value):
+            raise UrdfError(f"{doc.path}: locked_joints: {name!r} must be finite, got {value}")
+    return locked
+
+
+def _pinocchio_xml(doc: UrdfDocument, package_dirs: tuple[Path, ...], allow_outside: bool) -> str:
+    """The checked text for Pinocchio: continuous joints as revolute, meshes absolute.
+
+    Unchanged files (no continuous joint, no mesh) pass through verbatim.
+    """
+    meshes = [(name, m) for name, link in doc.links.items() for m in link.iter("mesh")]
+    continuous = [j for j in doc.joints if doc.joint_type(j) == "continuous"]
+    if not meshes and not continuous:
+        return doc.text
+    root = copy.deepcopy(doc.root)
+    links = {link.get("name"): link for link in root.findall("link")}
+    for name, link in links.items():
+        for mesh in link.iter("mesh"):
+            resolved = resolve_mesh(
+                mesh.get("filename", ""), doc.path.parent, package_dirs, allow_outside,
+                where=f"{doc.path}: link {name!r}: ",
+            )
+            mesh.set("filename", str(resolved))
+    for joint in root.findall("joint"):
+        if joint.get("type") == "continuous":
+            joint.set("type", "revolute")
+            limit = joint.find("limit")
+            if limit is None:
+                limit = ET.SubElement(joint, "limit")
+            limit.set("lower", "-" + _CONTINUOUS_RANGE)
+            limit.set("upper", _CONTINUOUS_RANGE)
+            limit.attrib.setdefault("effort", _CONTINUOUS_RANGE)
+            limit.attrib.setdefault("velocity", _CONTINUOUS_RANGE)
+    return ET.tostring(root, encoding="unicode")
+
+
+def _lock(model: pin.Model, locked: dict[str, float | None], path: Path) -> pin.Model:
+    """The model with the locked joints frozen (``pin.buildReducedModel``)."""
+    q_ref = pin.neutral(model)
+    ids = []
+    for name, value in locked.items():
+        j = model.getJointId(name)
+        ids.append(j)
+        if value is not None:
+            if model.nqs[j] != 1:
+                raise UrdfError(
+                    f"{path}: locked_joints: {name!r} has {model.nqs[j]} coordinates; "
+                    "give it by name only (held at its neutral configuration)"
+                )
+            q_ref[model.idx_qs[j]] = value
+    return pin.buildReducedModel(model, ids, q_ref)
+
+
+def _check_chain(model: pin.Model, doc: UrdfDocument, path: Path) -> None:
+    """Revolute joints in one chain, each moving some mass, M(q) positive definite."""
     if model.nq == 0:
         raise UrdfError(f"{path}: the URDF has no actuated joint")
     for j in range(1, model.njoints):
@@ -211,15 +403,59 @@ def load_arm(urdf: str | Path | None = None, end_effector: str | None = None) ->
                 f"{path}: joint {model.names[j]!r} hangs off {model.names[model.parents[j]]!r}, "
                 "not the previous joint; only serial chains are supported"
             )
-    frames = [f.name for f in model.frames]
-    if end_effector is None:
-        end_effector = frames[-1]
-    elif not model.existFrame(end_effector):
+    for j in range(1, model.njoints):
+        if sum(model.inertias[k].mass for k in range(j, model.njoints)) <= 0.0:
+            name = model.names[j]
+            child = doc.joint_child(name) if name in doc.joints else name
+            raise UrdfError(
+                f"{path}: joint {name!r} moves no mass: link {child!r} and the links after "
+                "it have no <inertial> (M(q) would be singular)"
+            )
+    q = 0.4 + 0.7 * np.arange(model.nq)  # a generic configuration (q = 0 is often singular)
+    M = pin.crba(model, model.createData(), q)
+    M = np.triu(M) + np.triu(M, 1).T
+    eig = np.linalg.eigvalsh(M)
+    if not eig[0] > 1e-12 * max(eig[-1], 1.0):
         raise UrdfError(
-            f"{path}: no frame named {end_effector!r}; frames are: {', '.join(frames)}"
+            f"{path}: M(q) is singular at q = {np.round(q, 3).tolist()} rad (smallest "
+            f"eigenvalue {eig[0]:.3g} kg·m²): some joint moves only mass on its own axis; "
+            "give the links after it an <inertial> with a positive-definite inertia"
         )
-    model.gravity.linear[:] = 0.0
-    return Arm(model, path, end_effector)
+
+
+def _end_effector(model: pin.Model, name: str | None, path: Path) -> str:
+    """The end-effector frame: the given one (checked) or the last link of the chain."""
+    frames = [f.name for f in model.frames[1:]]
+    last = model.njoints - 1
+    if name is None:
+        moved = [f for f in model.frames if f.parentJoint == last]
+        links = [f.name for f in moved if f.type == pin.FrameType.BODY]
+        return links[-1] if links else moved[-1].name
+    if not model.existFrame(name):
+        raise UrdfError(f"{path}: no frame named {name!r}; frames are: {', '.join(frames)}")
+    if model.frames[model.getFrameId(name)].parentJoint == 0:
+        raise UrdfError(
+            f"{path}: frame {name!r} is fixed to the base (no joint moves it); choose a "
+            f"frame of the chain: {', '.join(f.name for f in model.frames if f.parentJoint)}"
+        )
+    return name
+
+
+def _gravity_vector(gravity: bool | Sequence[float]) -> np.ndarray:
+    """The gravity acceleration [m/s²] of ``load_arm(gravity=...)``."""
+    if gravity is True:
+        return np.array([0.0, 0.0, -STANDARD_GRAVITY])
+    if gravity is False or gravity is None:
+        return np.zeros(3)
+    try:
+        g = np.asarray(gravity, dtype=float)
+    except (TypeError, ValueError):
+        g = np.full(1, np.nan)
+    if g.shape != (3,) or not np.all(np.isfinite(g)):
+        raise UrdfError(
+            f"gravity must be True, False or [gx, gy, gz] in m/s², got {gravity!r}"
+        )
+    return g
 
 
 def _task_space(model: pin.Model, data: pin.Data) -> TaskSpace:
@@ -228,12 +464,77 @@ def _task_space(model: pin.Model, data: pin.Data) -> TaskSpace:
     The world-frame joint axes are the angular rows of the joint Jacobian at the neutral
     configuration; any other arm gets the 3-D end-effector position.
     """
-    axes = pin.computeJointJacobians(model, data, pin.neutral(model))[3:].T
+    J = pin.computeJointJacobians(model, data, pin.neutral(model))
+    axes = np.reshape(J, (6, model.nv))[3:].T  # a single joint's Jacobian comes back 1-D
     first = axes[0] / np.linalg.norm(axes[0])
     parallel = all(np.linalg.norm(np.cross(first, a)) < _PARALLEL_TOL for a in axes)
     dominant = int(np.argmax(np.abs(first)))
+    rows: tuple[int, ...] = (0, 1, 2)
     if parallel and abs(abs(first[dominant]) - 1.0) < _PARALLEL_TOL:
         rows = _AXIS_ROWS[dominant]
-    else:
-        rows = (0, 1, 2)
     return TaskSpace(rows=rows, names=tuple("xyz"[r] for r in rows))
+
+
+#: Arms of the ``example-robot-data`` package (optional extra ``examples``) that
+#: :func:`load_example_arm` loads: name -> (URDF under ``robots/``, end effector,
+#: joints locked). The Panda's two fingers are prismatic: they are locked (closed, 0 m).
+EXAMPLE_ARMS: dict[str, tuple[str, str, tuple[str, ...]]] = {
+    "ur5": ("ur_description/urdf/ur5_robot.urdf", "tool0", ()),
+    "panda": (
+        "panda_description/urdf/panda.urdf",
+        "panda_hand_tcp",
+        ("panda_finger_joint1", "panda_finger_joint2"),
+    ),
+}
+
+
+def example_robot_data_dir() -> Path:
+    """The package directory of ``example-robot-data`` (it holds ``example-robot-data/``).
+
+    Its URDFs name meshes ``package://example-robot-data/robots/...``, so this is the
+    ``package_dirs`` entry they need. The PyPI wheel (6.x) installs the data under
+    ``site-packages/cmeel.prefix/share``.
+
+    Raises:
+        UrdfError: the package is not installed (``pip install flexarm[examples]``).
+    """
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        raise UrdfError(
+            "example-robot-data is not installed; pip install flexarm[examples] "
+            "(or pip install example-robot-data)"
+        ) from None
+    share = Path(str(dist.locate_file("cmeel.prefix/share")))
+    if not (share / "example-robot-data" / "robots").is_dir():
+        raise UrdfError(
+            f"example-robot-data {dist.version} is installed but its robots are not in "
+            f"{share}; flexarm knows the layout of the PyPI wheel (cmeel.prefix/share)"
+        )
+    return share
+
+
+def load_example_arm(
+    name: str = "ur5", *, gravity: bool | Sequence[float] = True, end_effector: str | None = None
+) -> Arm:
+    """A real arm of ``example-robot-data``: ``"ur5"`` (6 revolute joints) or ``"panda"`` (7).
+
+    Args:
+        name: a key of :data:`EXAMPLE_ARMS`.
+        gravity: as for :func:`load_arm`; default on (these are arms on the ground).
+        end_effector: default the tool frame of :data:`EXAMPLE_ARMS`.
+
+    Raises:
+        UrdfError: unknown name, or example-robot-data is not installed.
+    """
+    if name not in EXAMPLE_ARMS:
+        raise UrdfError(f"no example arm named {name!r}; choose one of {', '.join(EXAMPLE_ARMS)}")
+    relative, tool, locked = EXAMPLE_ARMS[name]
+    share = example_robot_data_dir()
+    return load_arm(
+        share / "example-robot-data" / "robots" / relative,
+        tool if end_effector is None else end_effector,
+        gravity=gravity,
+        package_dirs=[share],
+        locked_joints=locked or None,
+    )

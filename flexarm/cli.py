@@ -4,6 +4,8 @@
 ``flexarm animate``       one run as a self-contained HTML animation (meshcat)
 ``flexarm reproduce``     the note's Section V: 3 controllers x 3 plants, Figs. 2-18, report.md
 ``flexarm fuzzy-export``  the note's fuzzy system as data, with its adaptation surface and curve
+``flexarm urdf show``     a URDF's joints, links, masses, lengths, inertias and chain
+``flexarm urdf edit``     a copy of a URDF with link masses or lengths changed
 
 Errors print one line, ``error: ...``, on stderr and exit with 2 for bad input and 1 for
 runtime failures; ``--debug`` shows the traceback instead.
@@ -90,6 +92,10 @@ def _parser() -> argparse.ArgumentParser:
     fz = sub.add_parser("fuzzy-export", help="write the note's fuzzy system and its surfaces")
     fz.add_argument("--out", type=Path, required=True, help="output folder")
     fz.set_defaults(run=_fuzzy_export)
+
+    from flexarm.urdf_tools import register as register_urdf
+
+    register_urdf(sub)
     return parser
 
 

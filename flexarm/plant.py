@@ -8,6 +8,15 @@ S the motor-link coupling of the joint model (:mod:`flexarm.joints`)::
 
     M(q) q̈ + C(q, q̇) q̇ + S q̈_m = τ_s(δ, δ̇)            (Eq. 1: M q̈ + C q̇ − k δ = 0)
     Sᵀ q̈ + J_m q̈_m           = τ − τ_s(δ, δ̇) − τ_f(q̇_m)  (Eq. 2: J_m q̈_m + k δ = τ)
+
+With J_m diagonal, the coupled system is solved by eliminating q̈_m (the Schur complement
+M − S J_m⁻¹ Sᵀ, symmetric positive definite like the whole inertia matrix)::
+
+    (M − S J_m⁻¹ Sᵀ) q̈ = τ_s − h − S J_m⁻¹ (τ − τ_s − τ_f),   q̈_m = J_m⁻¹ (τ − τ_s − τ_f − Sᵀ q̈)
+
+This runs in every right-hand side of a simulation, so the small solves avoid
+``np.linalg.solve``'s per-call overhead (:func:`_solve_small`; a test holds both paths equal
+to the full 2n × 2n solve).
 """
 
 from __future__ import annotations
@@ -16,6 +25,28 @@ import numpy as np
 
 from flexarm.arm import Arm, ArmTerms
 from flexarm.joints import JointModel
+
+
+def _solve_small(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x with A x = b for a small nonsingular A (n, n), b (n,).
+
+    n = 1 and n = 2 by the explicit formulas (about a fifth of ``np.linalg.solve``'s cost
+    on these sizes, where its call overhead dominates); larger n by ``np.linalg.solve``.
+    Raises ``np.linalg.LinAlgError`` for a singular A, as ``np.linalg.solve`` does.
+    """
+    n = b.shape[0]
+    if n == 2:
+        (a00, a01), (a10, a11) = A.tolist()
+        b0, b1 = b.tolist()
+        det = a00 * a11 - a01 * a10
+        if det == 0.0:
+            raise np.linalg.LinAlgError("Singular matrix")
+        return np.array([(a11 * b0 - a01 * b1) / det, (a00 * b1 - a10 * b0) / det])
+    if n == 1:
+        if A[0, 0] == 0.0:
+            raise np.linalg.LinAlgError("Singular matrix")
+        return b / A[0, 0]
+    return np.linalg.solve(A, b)
 
 
 class FlexibleJointArm:
@@ -36,6 +67,9 @@ class FlexibleJointArm:
         self.n = arm.nq
         self._jm = self.joints.motor_inertia
         self._coupling = self.joints.coupling()
+        if self._coupling is not None:  # S J_m⁻¹ and S J_m⁻¹ Sᵀ, constant
+            self._s_over_jm = self._coupling / self._jm
+            self._schur_offset = self._s_over_jm @ self._coupling.T
 
     @property
     def state_size(self) -> int:
@@ -62,16 +96,10 @@ class FlexibleJointArm:
         link_rhs = spring - terms.h
         motor_rhs = tau - spring - self.joints.motor_friction(dqm)
         if self._coupling is None:
-            return np.linalg.solve(terms.M, link_rhs), motor_rhs / self._jm
-        S = self._coupling
-        n = self.n
-        full = np.empty((2 * n, 2 * n))
-        full[:n, :n] = terms.M
-        full[:n, n:] = S
-        full[n:, :n] = S.T
-        full[n:, n:] = np.diag(self._jm)
-        acc = np.linalg.solve(full, np.concatenate([link_rhs, motor_rhs]))
-        return acc[:n], acc[n:]
+            return _solve_small(terms.M, link_rhs), motor_rhs / self._jm
+        # Block elimination of q̈_m (module docstring).
+        ddq = _solve_small(terms.M - self._schur_offset, link_rhs - self._s_over_jm @ motor_rhs)
+        return ddq, (motor_rhs - self._coupling.T @ ddq) / self._jm
 
     def derivative(
         self, x: np.ndarray, tau: np.ndarray, terms: ArmTerms | None = None

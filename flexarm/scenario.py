@@ -7,9 +7,12 @@ Every key is checked: unknown keys, wrong types, non-finite or out-of-range numb
 
 Schema (every section and key optional; defaults are the note's nominal experiment)::
 
-    [arm]        urdf = "file.urdf", end_effector = "frame"
+    [arm]        urdf = "file.urdf", end_effector = "frame", gravity = false | true | [gx, gy, gz],
+                 package_dirs = ["folder", ...], allow_outside = false, locked_joints = ["j", ...]
     [joints]     model = "linear" | "nonlinear", stiffness = 500.0, motor_inertia = 1.0, ...
     [trajectory] kind = "square", side = 12.6, center = [0, 0], duration = 60.0
+                 (a spatial arm: center = [x, y, z] and plane_u = [..], plane_v = [..] or
+                 normal = [..]; default the horizontal plane)
                  (kind = "circle": radius, center, duration, start_angle)
     [reference]  form = "standard" | "printed", omega_n = 10.0, zeta = 0.9
     [controller] kind = "fuzzy" | "pd" | "spong" | "passive", and that controller's gains
@@ -34,13 +37,13 @@ from flexarm.controllers import (
     PDController,
     SpongController,
 )
-from flexarm.errors import FlexarmError, ScenarioError
+from flexarm.errors import FlexarmError, ScenarioError, TrajectoryError
 from flexarm.joints import LinearJoints, NonlinearJoints
 from flexarm.joints import nonlinear as _nonlinear
 from flexarm.plant import FlexibleJointArm
 from flexarm.reference import FORMS, ReferenceModel
 from flexarm.simulate import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLE_RATE
-from flexarm.trajectory import Circle, Trajectory, square
+from flexarm.trajectory import Circle, Plane, Trajectory, square
 
 #: Joint models and controllers by name, with the keys their sections take (beside
 #: ``model`` / ``kind``): key -> (kind, range) as in _SCHEMA.
@@ -60,11 +63,21 @@ JOINT_MODELS: dict[str, tuple[type, dict[str, tuple[str, str]]]] = {
 CONTROLLER_KINDS: dict[str, tuple[type, dict[str, tuple[str, str]]]] = {
     "fuzzy": (
         FuzzyAdaptiveController,
-        {"fast_gain": ("numbers", "nonnegative"), "fuzzy": ("str", "")},
+        {
+            "fast_gain": ("numbers", "nonnegative"),
+            "fuzzy": ("str", ""),
+            "null_damping": ("number", "nonnegative"),
+            "gravity_feedforward": ("bool", ""),
+        },
     ),
     "pd": (
         PDController,
-        {"kp": ("numbers", "positive"), "kd": ("numbers", "nonnegative"), "form": ("str", "")},
+        {
+            "kp": ("numbers", "positive"),
+            "kd": ("numbers", "nonnegative"),
+            "form": ("str", ""),
+            "stiffness": ("numbers", "positive"),
+        },
     ),
     "spong": (
         SpongController,
@@ -84,16 +97,28 @@ TRAJECTORIES = ("square", "circle")
 _METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 
 # Allowed keys per section: key -> (kind, range). Kinds: "str"; "number"; "numbers" (a number
-# or a list of them, one per joint); "point" ([x, y]). Ranges: "" (any), "positive", "nonnegative".
+# or a list of them, one per joint); "point" ([x, y] or [x, y, z]); "vector" ([x, y, z]);
+# "gravity" (true, false or a vector); "strs" (a list of strings).
+# Ranges: "" (any), "positive", "nonnegative".
 _SCHEMA: dict[str, dict[str, tuple[str, str]]] = {
     "": {"name": ("str", ""), "description": ("str", "")},
-    "arm": {"urdf": ("str", ""), "end_effector": ("str", "")},
+    "arm": {
+        "urdf": ("str", ""),
+        "end_effector": ("str", ""),
+        "gravity": ("gravity", ""),
+        "package_dirs": ("strs", ""),
+        "allow_outside": ("bool", ""),
+        "locked_joints": ("strs", ""),
+    },
     "joints": {"model": ("str", "")},  # plus the model's keys, JOINT_MODELS
     "trajectory": {
         "kind": ("str", ""),
         "side": ("number", "positive"),
         "radius": ("number", "positive"),
         "center": ("point", ""),
+        "plane_u": ("vector", ""),
+        "plane_v": ("vector", ""),
+        "normal": ("vector", ""),
         "duration": ("number", "positive"),
         "start_angle": ("number", ""),
     },
@@ -116,7 +141,10 @@ _KIND_TEXT = {
     "bool": "true or false",
     "number": "a number",
     "numbers": "a number or a list of numbers",
-    "point": "[x, y] in m",
+    "point": "[x, y] in m (or [x, y, z] for a path in a plane)",
+    "vector": "[x, y, z]",
+    "gravity": "true, false or [gx, gy, gz] in m/s²",
+    "strs": "a list of strings",
 }
 
 
@@ -181,7 +209,14 @@ class Scenario:
         """The arm of ``[arm]`` with the joints of ``[joints]``."""
         arm_spec = self.section("arm")
         urdf = self.resolve(arm_spec["urdf"]) if "urdf" in arm_spec else None
-        arm = load_arm(urdf, arm_spec.get("end_effector"))
+        arm = load_arm(
+            urdf,
+            arm_spec.get("end_effector"),
+            gravity=arm_spec.get("gravity", False),
+            package_dirs=[self.resolve(d) for d in arm_spec.get("package_dirs", [])],
+            allow_outside=arm_spec.get("allow_outside", False),
+            locked_joints=arm_spec.get("locked_joints"),
+        )
         values = dict(self.section("joints"))
         cls, _ = JOINT_MODELS[values.pop("model", "linear")]
         try:
@@ -195,11 +230,42 @@ class Scenario:
         kind = spec.get("kind", "square")
         center = tuple(spec.get("center", (0.0, 0.0)))
         duration = spec.get("duration", 60.0)
-        if kind == "circle":
-            if "radius" not in spec:
-                raise ScenarioError(f"{self._where}: trajectory.radius is required for a circle")
-            return Circle(spec["radius"], center, duration, spec.get("start_angle", 0.0))
-        return square(spec.get("side", 12.6), center, duration)
+        plane = self._plane(spec, len(center))
+        try:
+            if kind == "circle":
+                if "radius" not in spec:
+                    raise ScenarioError(
+                        f"{self._where}: trajectory.radius is required for a circle"
+                    )
+                return Circle(spec["radius"], center, duration, spec.get("start_angle", 0.0),
+                              plane)
+            return square(spec.get("side", 12.6), center, duration, plane)
+        except TrajectoryError as exc:
+            raise ScenarioError(f"{self._where}: [trajectory]: {exc}") from exc
+
+    def _plane(self, spec: Mapping[str, Any], size: int) -> Plane | None:
+        """The plane of a 3-D path: plane_u and plane_v, or normal, or the horizontal one."""
+        given = [k for k in ("plane_u", "plane_v", "normal") if k in spec]
+        if size == 2:
+            if given:
+                raise ScenarioError(
+                    f"{self._where}: trajectory.{given[0]} needs a 3-D center [x, y, z]"
+                )
+            return None
+        try:
+            if "normal" in spec:
+                if "plane_u" in spec or "plane_v" in spec:
+                    raise ScenarioError(
+                        f"{self._where}: give trajectory.normal or plane_u and plane_v, not both"
+                    )
+                return Plane.from_normal(tuple(spec["normal"]))
+            if ("plane_u" in spec) != ("plane_v" in spec):
+                raise ScenarioError(f"{self._where}: trajectory.plane_u and plane_v go together")
+            if "plane_u" in spec:
+                return Plane(tuple(spec["plane_u"]), tuple(spec["plane_v"]))
+            return Plane()
+        except TrajectoryError as exc:
+            raise ScenarioError(f"{self._where}: [trajectory]: {exc}") from exc
 
     def build_reference(self) -> ReferenceModel:
         """The reference model of ``[reference]``."""
@@ -287,7 +353,7 @@ def _section_schema(section: str, values: Mapping[str, Any], where: str) -> dict
     ):
         if section == name:
             choice = values.get(selector, default)
-            if choice not in kinds:
+            if not isinstance(choice, str) or choice not in kinds:
                 raise ScenarioError(
                     f"{where}: {section}.{selector} must be one of {', '.join(kinds)}, "
                     f"got {choice!r}"
@@ -327,9 +393,14 @@ def _check_value(dotted: str, kind: str, rule: str, value: Any, where: str) -> N
     elif kind == "numbers":
         numbers = value if isinstance(value, list) else [value]
         ok = len(numbers) > 0 and all(_is_number(v) for v in numbers)
-    else:  # point
+    elif kind == "strs":
+        ok, numbers = isinstance(value, list) and all(isinstance(v, str) for v in value), []
+    elif kind == "gravity" and isinstance(value, bool):
+        ok, numbers = True, []
+    else:  # point, vector, gravity as a vector
         numbers = value if isinstance(value, list) else []
-        ok = len(numbers) == 2 and all(_is_number(v) for v in numbers)
+        sizes = (2, 3) if kind == "point" else (3,)
+        ok = len(numbers) in sizes and all(_is_number(v) for v in numbers)
     if not ok:
         raise ScenarioError(f"{where}: {dotted} must be {_KIND_TEXT[kind]}, got {value!r}")
     for v in numbers:

@@ -8,6 +8,11 @@ never straddles a jump of the desired velocity.
 
 Torques and the controller's logged quantities are evaluated after integration at the
 output samples from the same functions the right-hand side uses.
+
+The right-hand side runs thousands of times per run, so it does only what the closed loop
+needs: one Pinocchio pass (:meth:`~flexarm.arm.Arm.terms`), one :class:`Observation`, the
+controller, the plant's accelerations and one concatenation (docs/performance.md has the
+cost of each part).
 """
 
 from __future__ import annotations
@@ -19,10 +24,12 @@ from types import MappingProxyType
 
 import numpy as np
 from scipy.integrate import solve_ivp
+from scipy.linalg.blas import ddot
+from scipy.optimize import root
 
 from flexarm.controllers.base import Controller, Observation
 from flexarm.errors import SimulationError
-from flexarm.ik import solve_ik
+from flexarm.ik import check_reachable, solve_ik
 from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
 from flexarm.trajectory import Trajectory
@@ -34,6 +41,7 @@ DEFAULT_RTOL = 1e-4
 DEFAULT_ATOL = 1e-6
 DEFAULT_SAMPLE_RATE = 100.0  # Hz
 _BLOW_UP = 1e6  # any state entry beyond this magnitude (rad, rad/s, m, m/s) is divergence
+_BLOW_UP_SQUARED = _BLOW_UP**2
 
 
 @dataclass(frozen=True)
@@ -105,7 +113,9 @@ def simulate(
         q0: initial link positions [rad]; default on the trajectory's first point
             (inverse kinematics, positive elbow branch, see :mod:`flexarm.ik`).
         dq0: initial link velocities [rad/s]; default 0 (at rest).
-        qm0: initial motor positions [rad]; default q0 (unloaded springs).
+        qm0: initial motor positions [rad]; default q0 (unloaded springs) or, with
+            gravity, q0 + δ with the springs carrying the links' weight, τ_s(δ, 0) = g(q0)
+            (the static equilibrium, so the run does not start with a fall).
         dqm0: initial motor velocities [rad/s]; default 0.
         reference: the reference model of Eqs. (6)-(9); default the note's
             (ω_n = 10 rad/s, ζ = 0.9, standard form).
@@ -118,7 +128,8 @@ def simulate(
     Raises:
         SimulationError: bad tolerances or duration, an integrator failure, or divergence
             (NaN or blow-up); the message gives the time and the state.
-        TrajectoryError: the start point is not reachable.
+        TrajectoryError: a point of the trajectory is not reachable
+            (:func:`flexarm.ik.check_reachable`, before integrating).
         ControllerError: the controller does not fit the plant.
     """
     n, m = plant.n, plant.arm.task.dim
@@ -131,6 +142,8 @@ def simulate(
             f"the trajectory has {trajectory.dim} coordinates but the arm's task has {m} "
             f"({', '.join(plant.arm.task.names)})"
         )
+    if trajectory is not None:
+        check_reachable(plant.arm, trajectory)  # ~15 ms: fail before integrating
     q_start = _initial(q0, n, "q0")
     if q_start is None:
         if trajectory is None:
@@ -142,7 +155,7 @@ def simulate(
         [
             q_start,
             _or_zeros(_initial(dq0, n, "dq0"), n),
-            q_start.copy() if qm0 is None else _initial(qm0, n, "qm0"),
+            _loaded(plant, q_start) if qm0 is None else _initial(qm0, n, "qm0"),
             _or_zeros(_initial(dqm0, n, "dqm0"), n),
         ]
     )
@@ -190,26 +203,20 @@ class _ClosedLoop:
     ) -> None:
         self.plant, self.controller, self.desired = plant, controller, desired
         self.A, self.B = A, B
+        self._AB = np.hstack([A, B])  # ẋ_m = [A_m B_m] [x_m; u_m] in one product
         self.n_plant = plant.state_size
         self.n_ref = A.shape[0]
         self.evaluations = 0
+        self._n = plant.n
+        self._stateless = controller.state_size == 0  # then ż is empty: skip the call
 
     def observe(self, t: float, x_plant: np.ndarray, x_ref: np.ndarray) -> Observation:
-        q, dq, qm, dqm = self.plant.split(x_plant)
+        n = self._n  # plant.split, without its call
+        q, dq, qm, dqm = x_plant[:n], x_plant[n : 2 * n], x_plant[2 * n : 3 * n], x_plant[3 * n :]
         p_d, v_d = self.desired(t)
-        dx_ref = self.A @ x_ref + self.B @ np.concatenate([p_d, v_d])
-        return Observation(
-            t=t,
-            q=q,
-            dq=dq,
-            qm=qm,
-            dqm=dqm,
-            arm=self.plant.arm.terms(q, dq),
-            y_ref=x_ref,
-            dy_ref=dx_ref,
-            p_d=p_d,
-            v_d=v_d,
-        )
+        dx_ref = self._AB @ np.concatenate([x_ref, p_d, v_d])
+        # positional: t, q, dq, qm, dqm, arm, y_ref, dy_ref, p_d, v_d
+        return Observation(t, q, dq, qm, dqm, self.plant.arm.terms(q, dq), x_ref, dx_ref, p_d, v_d)
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         a, b = self.n_plant, self.n_plant + self.n_ref
@@ -217,13 +224,22 @@ class _ClosedLoop:
 
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
         self.evaluations += 1
-        if not np.all(np.abs(x) < _BLOW_UP):
+        # |x_i| < B for every i when |x| < B (one BLAS dot product, which neither warns
+        # nor raises on overflow); only a large or non-finite state pays for the
+        # entry-wise test, which decides
+        if not ddot(x, x) < _BLOW_UP_SQUARED and not np.all(np.abs(x) < _BLOW_UP):
             raise SimulationError(_failure("the run diverged", t, x, self.plant))
-        x_plant, x_ref, z = self.split(x)
-        obs = self.observe(t, x_plant, x_ref)
+        a, b = self.n_plant, self.n_plant + self.n_ref
+        x_plant, z = x[:a], x[b:]
+        obs = self.observe(t, x_plant, x[a:b])
         tau = self.controller.torque(obs, z)
-        dx_plant = self.plant.derivative(x_plant, tau, obs.arm)
-        return np.concatenate([dx_plant, obs.dy_ref, self.controller.state_derivative(obs, z)])
+        ddq, ddqm = self.plant.accelerations(obs.arm, x_plant, tau)
+        # ẋ = [q̇, q̈, q̇_m, q̈_m, ẋ_m, ż] (plant.derivative's layout, then the rest)
+        if self._stateless:
+            return np.concatenate([obs.dq, ddq, obs.dqm, ddqm, obs.dy_ref])
+        return np.concatenate(
+            [obs.dq, ddq, obs.dqm, ddqm, obs.dy_ref, self.controller.state_derivative(obs, z)]
+        )
 
 
 class _Hold:
@@ -249,11 +265,15 @@ class _Hold:
 def _sample(loop: _ClosedLoop, t: np.ndarray, X: np.ndarray) -> SimulationResult:
     plant, controller = loop.plant, loop.controller
     names = controller.log_names(plant)
-    observations = []
-    for i in range(t.size):
-        x_plant, x_ref, _ = loop.split(X[i])
-        observations.append(loop.observe(float(t[i]), x_plant, x_ref))
-    y = np.array([obs.y for obs in observations])
+    a, b = loop.n_plant, loop.n_plant + loop.n_ref
+    observations = [loop.observe(ti, xi[:a], xi[a:b]) for ti, xi in zip(t.tolist(), X, strict=True)]
+    # y_p = [p, ṗ] (Observation.y), stacked
+    y = np.hstack(
+        [
+            np.array([obs.arm.position for obs in observations]),
+            np.array([obs.arm.velocity for obs in observations]),
+        ]
+    )
     x_plant, x_ref, z = (
         X[:, : loop.n_plant],
         X[:, loop.n_plant : loop.n_plant + loop.n_ref],
@@ -300,6 +320,21 @@ def _initial(value: np.ndarray | None, n: int, name: str) -> np.ndarray | None:
     if arr.shape != (n,) or not np.all(np.isfinite(arr)):
         raise SimulationError(f"{name} must be {n} finite numbers, got {np.ravel(arr).tolist()}")
     return arr.copy()
+
+
+def _loaded(plant: FlexibleJointArm, q: np.ndarray) -> np.ndarray:
+    """Motor positions that hold the links still at q: q + δ with τ_s(δ, 0) = g(q)."""
+    if not plant.arm.has_gravity:
+        return q.copy()
+    g = plant.arm.gravity_torque(q)
+    rate = np.zeros_like(q)
+    sol = root(lambda d: plant.joints.spring_torque(d, rate) - g, np.zeros_like(q))
+    if not sol.success:
+        raise SimulationError(
+            f"no spring deflection carries the weight g(q0) = {np.round(g, 4).tolist()} N·m "
+            f"at q0 = {np.round(q, 4).tolist()} rad ({sol.message}); pass qm0"
+        )
+    return q + sol.x
 
 
 def _or_zeros(value: np.ndarray | None, n: int) -> np.ndarray:

@@ -6,6 +6,12 @@ the integrator restarts there instead of stepping across a discontinuity) and, f
 polygonal paths, its ``corners`` (where metrics measure overshoot).
 
 After its duration a trajectory holds its final point at rest.
+
+Planar arms have a 2-D task (x, y for the note's arm): a square or circle is given by its
+centre [x, y]. Spatial arms have a 3-D task: give a 3-D centre and, optionally, the
+:class:`Plane` the path lies in (default the horizontal plane, axes x and y); the path
+then runs counter-clockwise about the plane's normal u × v. Whether an arm can reach a
+path is checked by :func:`flexarm.ik.check_reachable`.
 """
 
 from __future__ import annotations
@@ -136,72 +142,157 @@ class Polyline:
         return np.min(np.linalg.norm(p[:, None, :] - nearest, axis=2), axis=1)
 
 
+@dataclass(frozen=True)
+class Plane:
+    """An oriented plane of the 3-D task space, spanned by two orthonormal axes.
+
+    The axes are orthonormalised on construction (v is made orthogonal to u, both unit):
+    pass any two non-parallel in-plane directions. A square's first corner is at
+    (+h, −h) in (u, v), and paths run counter-clockwise about the normal u × v.
+
+    Attributes:
+        u: first in-plane axis [-], world frame.
+        v: second in-plane axis [-], world frame.
+    """
+
+    u: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    v: tuple[float, float, float] = (0.0, 1.0, 0.0)
+
+    def __post_init__(self) -> None:
+        u = np.asarray(self.u, dtype=float)
+        v = np.asarray(self.v, dtype=float)
+        if u.shape != (3,) or v.shape != (3,) or not np.all(np.isfinite(np.r_[u, v])):
+            raise TrajectoryError(
+                f"plane axes must be two finite 3-vectors, got u = {self.u}, v = {self.v}"
+            )
+        if np.linalg.norm(u) < 1e-12:
+            raise TrajectoryError(f"plane axis u must be non-zero, got {self.u}")
+        u = u / np.linalg.norm(u)
+        v = v - (v @ u) * u
+        if np.linalg.norm(v) < 1e-9 * max(1.0, float(np.linalg.norm(self.v))):
+            raise TrajectoryError(
+                f"plane axes must not be parallel, got u = {self.u}, v = {self.v}"
+            )
+        v = v / np.linalg.norm(v)
+        object.__setattr__(self, "u", tuple(float(x) for x in u))
+        object.__setattr__(self, "v", tuple(float(x) for x in v))
+
+    @classmethod
+    def from_normal(cls, normal: tuple[float, float, float]) -> Plane:
+        """The plane with this normal; u is world x projected on it (world y if x is normal).
+
+        Args:
+            normal: n [-], non-zero; paths run counter-clockwise about it.
+        """
+        n = np.asarray(normal, dtype=float)
+        if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) < 1e-12:
+            raise TrajectoryError(f"plane normal must be a non-zero 3-vector, got {normal}")
+        n = n / np.linalg.norm(n)
+        ref = np.eye(3)[0] if abs(n[0]) < 0.9 else np.eye(3)[1]
+        u = ref - (ref @ n) * n
+        u = u / np.linalg.norm(u)
+        return cls(tuple(u), tuple(np.cross(n, u)))
+
+    @property
+    def normal(self) -> np.ndarray:
+        """The unit normal u × v [-]."""
+        return np.cross(self.u, self.v)
+
+    def embed(self, center: np.ndarray, ab: np.ndarray) -> np.ndarray:
+        """World points center + a u + b v [m] of in-plane coordinates ab, shape (N, 2)."""
+        return np.asarray(center) + ab[:, :1] * np.asarray(self.u) + ab[:, 1:2] * np.asarray(self.v)
+
+
+def _task_center(center: tuple[float, ...], plane: Plane | None, what: str) -> np.ndarray:
+    """The centre as an array: [x, y] for a planar path, [x, y, z] with a plane."""
+    c = np.asarray(center, dtype=float)
+    size = 2 if plane is None else 3
+    if c.shape != (size,) or not np.all(np.isfinite(c)):
+        expected = "[x, y] in m (or [x, y, z] with a plane)" if plane is None else (
+            "[x, y, z] in m for a path in a plane"
+        )
+        raise TrajectoryError(f"{what} center must be {expected}, got {list(np.ravel(c))}")
+    return c
+
+
 def square(
     side: float = 12.6,
-    center: tuple[float, float] = (0.0, 0.0),
+    center: tuple[float, ...] = (0.0, 0.0),
     duration: float = 60.0,
+    plane: Plane | None = None,
 ) -> Polyline:
     """The note's square: counter-clockwise from the lower-right corner, constant speed.
 
     Args:
         side: edge length [m] (note: 12.6).
-        center: centre [m] (note: the arm's base).
+        center: centre [m] (note: the arm's base); [x, y] for a planar arm, [x, y, z]
+            with ``plane`` for a spatial one.
         duration: time for one lap [s] (note: 60, i.e. 15 s a side).
+        plane: the plane of a square in 3-D (``Plane()`` is the horizontal x-y plane);
+            corners at centre + (±h) u + (±h) v. None: a planar (2-D) square.
     """
     if not (np.isfinite(side) and side > 0):
         raise TrajectoryError(f"square side must be > 0 m, got {side}")
     h = side / 2.0
-    c = np.asarray(center, dtype=float)
-    if c.shape != (2,):
-        raise TrajectoryError(f"square center must be [x, y] in m, got {list(np.ravel(c))}")
-    corners = np.array([[h, -h], [h, h], [-h, h], [-h, -h], [h, -h]]) + c
-    return Polyline(corners, duration)
+    c = _task_center(center, plane, "square")
+    corners = np.array([[h, -h], [h, h], [-h, h], [-h, -h], [h, -h]])
+    if plane is not None:
+        return Polyline(plane.embed(c, corners), duration)
+    return Polyline(corners + c, duration)
 
 
 @dataclass(frozen=True)
 class Circle:
-    """Constant-speed counter-clockwise circle in the task plane.
+    """Constant-speed counter-clockwise circle in the task plane, or in a plane in 3-D.
 
     Attributes:
         radius: r [m].
-        center: centre [m], shape (2,).
+        center: centre [m], [x, y] for a planar arm or [x, y, z] with ``plane``.
         duration: time for one lap [s].
-        start_angle: polar angle of the start point [rad].
+        start_angle: polar angle of the start point [rad], from the x (or u) axis.
+        plane: the plane of a circle in 3-D (``Plane()`` is the horizontal x-y plane),
+            counter-clockwise about its normal; None: a planar (2-D) circle.
     """
 
     radius: float
-    center: tuple[float, float] = (0.0, 0.0)
+    center: tuple[float, ...] = (0.0, 0.0)
     duration: float = 60.0
     start_angle: float = 0.0
+    plane: Plane | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.radius) and self.radius > 0):
             raise TrajectoryError(f"circle radius must be > 0 m, got {self.radius}")
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise TrajectoryError(f"duration must be > 0 s, got {self.duration}")
-        if np.asarray(self.center).shape != (2,):
-            raise TrajectoryError(f"circle center must be [x, y] in m, got {self.center}")
+        if not np.isfinite(self.start_angle):
+            raise TrajectoryError(f"circle start_angle must be finite, got {self.start_angle}")
+        _task_center(self.center, self.plane, "circle")
 
     @property
     def dim(self) -> int:
-        """Two task coordinates."""
-        return 2
+        """Task coordinates: 2, or 3 for a circle in a 3-D plane."""
+        return len(self.center)
 
     @property
     def breakpoints(self) -> tuple[float, ...]:
         """The desired velocity jumps to zero at the end of the lap."""
         return (float(self.duration),)
 
+    def _embed(self, origin: np.ndarray, ab: np.ndarray) -> np.ndarray:
+        """Task points origin + ab (2-D) or origin + a u + b v (in the plane)."""
+        return origin + ab if self.plane is None else self.plane.embed(origin, ab)
+
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """p_d(t) and v_d(t) for an array of times; shapes (N, 2)."""
+        """p_d(t) and v_d(t) for an array of times; shapes (N, m)."""
         t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
         w = 2.0 * np.pi / self.duration
         phi = self.start_angle + w * t
         c = np.asarray(self.center, dtype=float)
-        p = c + self.radius * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+        p = self._embed(c, self.radius * np.stack([np.cos(phi), np.sin(phi)], axis=1))
         moving = (t < self.duration)[:, None]
-        v = np.where(moving, self.radius * w * np.stack([-np.sin(phi), np.cos(phi)], axis=1), 0.0)
-        return p, v
+        dv = self.radius * w * np.stack([-np.sin(phi), np.cos(phi)], axis=1)
+        return p, np.where(moving, self._embed(np.zeros_like(c), dv), 0.0)
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """p_d(t) [m] and v_d(t) [m/s] at one time."""
@@ -209,6 +300,10 @@ class Circle:
         return p[0], v[0]
 
     def path_distance(self, p: np.ndarray) -> np.ndarray:
-        """Distance [m] from each point to the circle."""
-        p = np.atleast_2d(p)
-        return np.abs(np.linalg.norm(p - np.asarray(self.center), axis=1) - self.radius)
+        """Distance [m] from each point to the circle (in 3-D: out-of-plane part included)."""
+        d = np.atleast_2d(p) - np.asarray(self.center, dtype=float)
+        if self.plane is None:
+            return np.abs(np.linalg.norm(d, axis=1) - self.radius)
+        off = d @ self.plane.normal
+        in_plane = np.linalg.norm(d - off[:, None] * self.plane.normal, axis=1)
+        return np.hypot(off, in_plane - self.radius)

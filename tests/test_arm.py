@@ -61,7 +61,31 @@ def test_note_arm_is_planar_two_link(arm):
     assert arm.task.rows == (0, 1) and arm.task.names == ("x", "y")
     assert arm.end_effector == "end_effector"
     assert np.all(arm.model.gravity.linear == 0.0)
+    assert not arm.has_gravity
     assert np.all(arm.model.armature == 0.0)  # motors are not Pinocchio's business
+
+
+@pytest.mark.parametrize("name", ["two_link_planar.urdf", "two_link_planar_rod.urdf"])
+def test_note_arms_load_exactly_as_pinocchio_reads_the_file(name, rng):
+    """The checked loader changes nothing: same text to Pinocchio, bit-identical M and FK."""
+    import pinocchio as pin
+
+    from flexarm import shipped_urdf
+
+    path = shipped_urdf(name)
+    arm = load_arm(path)
+    assert arm.urdf_xml == path.read_text()  # no mesh, no continuous joint: verbatim
+    direct = pin.buildModelFromUrdf(str(path))
+    data = direct.createData()
+    assert [f.name for f in arm.model.frames] == [f.name for f in direct.frames]
+    frame = direct.getFrameId("end_effector")
+    for q, _ in random_states(rng, 10):
+        M = pin.crba(direct, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        np.testing.assert_array_equal(arm.mass_matrix(q), M)
+        pin.forwardKinematics(direct, data, q)
+        p = pin.updateFramePlacement(direct, data, frame).translation[:2]
+        np.testing.assert_array_equal(arm.forward_kinematics(q), p)
 
 
 def test_mass_matrix_matches_closed_form(arm, rod_arm, rng):
@@ -105,7 +129,8 @@ def test_jacobian_matches_finite_differences(arm, rng):
     for q, _ in random_states(rng, 10):
         fd = np.column_stack(
             [
-                (arm.forward_kinematics(q + eps * e) - arm.forward_kinematics(q - eps * e)) / (2 * eps)
+                (arm.forward_kinematics(q + eps * e) - arm.forward_kinematics(q - eps * e))
+                / (2 * eps)
                 for e in np.eye(2)
             ]
         )
@@ -152,12 +177,13 @@ def test_missing_urdf(tmp_path):
 
 
 def test_malformed_urdf(tmp_path):
-    with pytest.raises(UrdfError, match="cannot parse"):
+    with pytest.raises(UrdfError, match="not well-formed XML"):
         load_arm(write(tmp_path, "<robot name='r'><link name="))
 
 
 def test_prismatic_joint_is_refused(tmp_path):
-    with pytest.raises(UrdfError, match="joint 'j1' is JointModelPZ"):
+    with pytest.raises(UrdfError, match=r"joint 'j1' is prismatic; only revolute, continuous "
+                                        r"and fixed joints .* locked_joints="):
         load_arm(write(tmp_path, BASE.format(type="prismatic", extra="")))
 
 
@@ -169,6 +195,19 @@ def test_branching_chain_is_refused(tmp_path):
 def test_unknown_end_effector_lists_frames(tmp_path):
     with pytest.raises(UrdfError, match=r"no frame named 'tip'; frames are: .*end_effector"):
         load_arm(end_effector="tip")
+
+
+def test_end_effector_fixed_to_the_base_is_refused():
+    with pytest.raises(UrdfError, match=r"frame 'base_link' is fixed to the base .* link1"):
+        load_arm(end_effector="base_link")
+
+
+def test_intermediate_frame_can_be_the_end_effector(arm, rng):
+    elbow = load_arm(end_effector="link2")  # the frame at joint 2: Ω = l1 (cos q1, sin q1)
+    for q, _ in random_states(rng, 5):
+        np.testing.assert_allclose(elbow.forward_kinematics(q), L1 * np.array(
+            [np.cos(q[0]), np.sin(q[0])]), atol=1e-12)
+        assert np.all(elbow.jacobian(q)[:, 1] == 0.0)
 
 
 def test_no_actuated_joint(tmp_path):

@@ -320,13 +320,29 @@ def test_unbound_controller_says_to_bind(arm):
         SpongController().regressor  # noqa: B018
 
 
-def test_arm_with_gravity_is_refused():
-    arm = load_arm()
-    arm.model.gravity.linear[:] = [0.0, -9.81, 0.0]
+@pytest.mark.parametrize("ctrl", [PDController(), SpongController(),
+                                  SpongController(adaptive=True, initial_estimate_scale=1.0)],
+                         ids=["pd", "spong", "spong-adaptive-exact"])
+def test_baselines_hold_the_arm_against_gravity(ctrl):
+    """In a vertical plane, at the static equilibrium, each baseline holds the arm still."""
+    arm = load_arm(gravity=[0.0, -9.81, 0.0])
     plant = FlexibleJointArm(arm, LinearJoints(500.0, 1.0))
-    for ctrl in (PDController(), SpongController()):
-        with pytest.raises(ControllerError, match=r"gravity .* no gravity compensation"):
-            ctrl.bind(plant, None)
+    q0 = solve_ik(arm, np.array([6.3, -6.3]))
+    r = simulate(plant, ctrl, None, duration=2.0, q0=q0)  # qm0: springs preloaded
+    drift = np.max(np.linalg.norm(r.position - r.position[0], axis=1))
+    assert drift < 1e-6  # m: g(q_d) (and the offset K⁻¹ g) carry the weight exactly
+
+
+def test_slotine_li_regressor_includes_gravity(rng):
+    arm = load_arm(gravity=[0.0, -9.81, 0.0])
+    jm = np.array([1.0, 2.0])
+    Y = SlotineLiRegressor(arm, jm)
+    for _ in range(5):
+        q, dq, dq_r, ddq_r = (rng.uniform(-1, 1, 2) for _ in range(4))
+        expected = ((arm.mass_matrix(q) + np.diag(jm)) @ ddq_r
+                    + arm.coriolis_matrix(q, dq) @ dq_r + arm.gravity_torque(q))
+        np.testing.assert_allclose(Y(q, dq, dq_r, ddq_r) @ Y.true_parameters, expected,
+                                   atol=1e-10)
 
 
 def test_task_larger_than_joint_space_is_refused(tmp_path):

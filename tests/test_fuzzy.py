@@ -25,6 +25,7 @@ from flexarm.fuzzy import (
     adaptation_curve,
     adaptation_surface,
     build_note_schedule,
+    engine,
     load_fuzzy_export,
     note_gain_schedule,
     schedule_from_dict,
@@ -204,7 +205,21 @@ def test_bank_validation():
 # -- engine: exact against the literal algorithm -----------------------------------------------
 
 
-def test_note_systems_equal_the_literal_algorithm_at_the_edges():
+@pytest.fixture(params=["numba", "numpy"])
+def kernel(request, monkeypatch):
+    """Run a test on the compiled kernel and on the numpy fallback (engine.KERNELS)."""
+    if request.param == "numba":
+        pytest.importorskip("numba")
+        from flexarm.fuzzy import kernel as compiled
+
+        monkeypatch.setattr(engine, "_kernel_module", lambda: compiled)
+    else:
+        monkeypatch.setattr(engine, "_kernel_module", lambda: None)
+    assert engine.active_kernel() == request.param
+    return request.param
+
+
+def test_note_systems_equal_the_literal_algorithm_at_the_edges(kernel):
     p, v = NOTE.position_system, NOTE.velocity_system
     U = np.array([(a, b) for a in EDGES for b in EDGES])
     fast = p.evaluate_many(U)
@@ -214,7 +229,7 @@ def test_note_systems_equal_the_literal_algorithm_at_the_edges():
         assert abs(v.evaluate(u) - literal.evaluate(v, [u])) <= EXACT
 
 
-def test_all_four_lambdas_equal_the_literal_algorithm_on_random_errors():
+def test_all_four_lambdas_equal_the_literal_algorithm_on_random_errors(kernel):
     rng = np.random.default_rng(20130501)
     for _ in range(40):
         # beyond the universes too (+-2/3 m, +-10 m/s): the schedule clips
@@ -236,7 +251,7 @@ def _random_set(rng, name, lo, hi):
 
 
 @pytest.mark.parametrize("seed", range(12))
-def test_random_systems_equal_the_literal_algorithm(seed):
+def test_random_systems_equal_the_literal_algorithm(seed, kernel):
     rng = np.random.default_rng(seed)
     n_inputs = int(rng.integers(1, 4))
     input_sets = tuple(
@@ -269,7 +284,7 @@ def test_random_systems_equal_the_literal_algorithm(seed):
         assert abs(system.evaluate(u) - lam) <= EXACT
 
 
-def test_bank_equals_its_systems():
+def test_bank_equals_its_systems(kernel):
     rng = np.random.default_rng(3)
     X = rng.uniform(-1.2, 1.2, (30, 2))
     lam = MamdaniBank((NOTE.position_system, NOTE.velocity_system), ((0, 1), (1,))

@@ -7,10 +7,23 @@ The slow term Jᵀ K_e e_y acts on the task-space tracking error of Eq. (10); th
 K_v (q̇ − q̇_m) damps the joint vibration. The λ come from the fuzzy adaptation of Sec. IV
 (:mod:`flexarm.fuzzy`), evaluated afresh at every instant from the current error: the
 adaptation is memoryless, so the controller has no internal state.
+
+Two extensions beyond the note (docs/arms.md), both zero on the note's arm:
+
+* **Null-space damping** for a redundant arm (n > m joints for m task coordinates):
+  τ += −K_null N q̇ with N = I − J⁺J the projector on the self-motions (J⁺ the
+  pseudo-inverse; N = Nᵀ = N², so the power q̇ᵀ τ_null = −K_null ‖N q̇‖² <= 0). The task
+  torques Jᵀ K_e e_y move nothing in the null space, so without it the self-motion is
+  only damped through K_v (q̇ − q̇_m) and drifts. Off unless ``null_damping`` > 0, and
+  skipped when n == m (the note's arm): the law is then exactly Eq. (11).
+* **Gravity feed-forward** τ += g(q) (``gravity_feedforward``, on by default): at rest
+  the springs then carry the links' weight, k (q_m − q) = g(q), and the fuzzy term only
+  corrects errors. Zero without gravity (the note's space robot).
 """
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, ClassVar
@@ -22,6 +35,7 @@ from flexarm.errors import ControllerError
 from flexarm.fuzzy import FuzzyGainSchedule, note_gain_schedule
 
 if TYPE_CHECKING:
+    from flexarm.arm import Arm
     from flexarm.plant import FlexibleJointArm
     from flexarm.trajectory import Trajectory
 
@@ -34,16 +48,29 @@ class FuzzyAdaptiveController(Controller):
         schedule: the fuzzy gain adaptation (input gains g, output gains h, rule bases);
             default the note's (g1 = g2 = 1.5, g3 = g4 = 0.1, h1 = h2 = 100, h3 = h4 = 270).
         fast_gain: K_v [N·m·s/rad] of the fast term, scalar or one per joint (note: 35).
+        null_damping: K_null [N·m·s/rad] on the self-motion N q̇ of a redundant arm (>= 0;
+            default 0, off; 20 damps the three-link arm's self-motion, docs/arms.md).
+        gravity_feedforward: add g(q) [N·m] when the arm has gravity (default True).
     """
 
     name: ClassVar[str] = "fuzzy"
     schedule: FuzzyGainSchedule = field(default_factory=note_gain_schedule)
     fast_gain: float | tuple[float, ...] = 35.0
+    null_damping: float = 0.0
+    gravity_feedforward: bool = True
+    _kv: np.ndarray = field(init=False, repr=False, compare=False)
+    _gravity: Arm | None = field(default=None, init=False, repr=False, compare=False)
+    _null: bool = field(default=False, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         kv = np.atleast_1d(np.asarray(self.fast_gain, dtype=float))
         if not np.all(np.isfinite(kv) & (kv >= 0)):
             raise ControllerError(f"fuzzy.fast_gain (K_v) must be >= 0 N·m·s/rad, got {kv}")
+        object.__setattr__(self, "_kv", np.asarray(self.fast_gain, dtype=float))
+        if not (np.isfinite(self.null_damping) and self.null_damping >= 0):
+            raise ControllerError(
+                f"fuzzy.null_damping (K_null) must be >= 0 N·m·s/rad, got {self.null_damping}"
+            )
 
     def bind(self, plant: FlexibleJointArm, trajectory: Trajectory | None) -> Controller:
         """Check that K_v has one value or one per joint."""
@@ -52,7 +79,26 @@ class FuzzyAdaptiveController(Controller):
             raise ControllerError(
                 f"fuzzy.fast_gain: expected a scalar or {plant.n} values, got {kv.size}"
             )
-        return self
+        arm = plant.arm
+        gravity = arm if self.gravity_feedforward and arm.has_gravity else None
+        null = self.null_damping > 0 and arm.nq > arm.task.dim
+        if gravity is None and not null:
+            return self
+        bound = copy.copy(self)
+        object.__setattr__(bound, "_gravity", gravity)
+        object.__setattr__(bound, "_null", null)
+        return bound
+
+    def _extensions(self, obs: Observation) -> np.ndarray | float:
+        """−K_null N q̇ + g(q) [N·m] (module docstring); 0.0 when both are off."""
+        extra: np.ndarray | float = 0.0
+        if self._null:
+            J = obs.arm.J
+            N = np.eye(J.shape[1]) - np.linalg.pinv(J) @ J
+            extra = -self.null_damping * (N @ obs.dq)
+        if self._gravity is not None:
+            extra = extra + self._gravity.gravity_torque(obs.q)
+        return extra
 
     def log_names(self, plant: FlexibleJointArm) -> tuple[str, ...]:
         """λ_1..λ_2m (positions, then velocities, the note's order), K_p1.., K_d1.."""
@@ -64,8 +110,8 @@ class FuzzyAdaptiveController(Controller):
         )
 
     def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        """τ of Eq. (11) [N·m]."""
-        return self.torque_and_log(obs, z)[0]
+        """τ of Eq. (11) [N·m] (the right-hand side's call: no log is formed)."""
+        return self._torque_and_gains(obs)[0]
 
     def log(self, obs: Observation, z: np.ndarray) -> np.ndarray:
         """λ_1..λ_2m, then the diagonals of K_p and K_d."""
@@ -73,14 +119,25 @@ class FuzzyAdaptiveController(Controller):
 
     def torque_and_log(self, obs: Observation, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """τ of Eq. (11) and the logged gains, from one evaluation of the fuzzy system."""
-        e = obs.error
-        m = e.size // 2
-        lam_p, lam_d = self.schedule.lambdas(e[:m], e[m:])
+        tau, lam_p, lam_d, kp, kd = self._torque_and_gains(obs)
+        return tau, np.concatenate([lam_p, lam_d, kp, kd])
+
+    def _torque_and_gains(
+        self, obs: Observation
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(τ, λ_p, λ_d, K_p, K_d diagonals) at one instant, Eqs. (10)-(14)."""
+        m = obs.y_ref.size // 2
+        # e_y = y_m − y_p (Eq. 10), position and velocity halves
+        e_pos = obs.y_ref[:m] - obs.arm.position
+        e_vel = obs.y_ref[m:] - obs.arm.velocity
+        lam_p, lam_d = self.schedule.lambdas(e_pos, e_vel)
         kp = lam_p * self.schedule.position_output_gain
         kd = lam_d * self.schedule.velocity_output_gain
-        slow = obs.arm.J.T @ (kp * e[:m] + kd * e[m:])
-        tau = slow + np.asarray(self.fast_gain) * (obs.dq - obs.dqm)
-        return tau, np.concatenate([lam_p, lam_d, kp, kd])
+        slow = obs.arm.J.T @ (kp * e_pos + kd * e_vel)
+        tau = slow + self._kv * (obs.dq - obs.dqm)
+        if self._null or self._gravity is not None:
+            tau = tau + self._extensions(obs)
+        return tau, lam_p, lam_d, kp, kd
 
     def outputs(
         self, observations: Sequence[Observation], Z: np.ndarray
@@ -91,14 +148,22 @@ class FuzzyAdaptiveController(Controller):
         they are evaluated as one batch of N·m axes (a test holds this equal to the
         sample-by-sample loop).
         """
-        E = np.array([obs.error for obs in observations])
-        N, m = E.shape[0], E.shape[1] // 2
-        lam_p, lam_d = self.schedule.lambdas(E[:, :m].ravel(), E[:, m:].ravel())
+        arm = [obs.arm for obs in observations]
+        Y_ref = np.array([obs.y_ref for obs in observations])
+        N, m = Y_ref.shape[0], Y_ref.shape[1] // 2
+        # e_y = y_m − y_p (Eq. 10), the halves as in _torque_and_gains
+        E_pos = Y_ref[:, :m] - np.array([a.position for a in arm])
+        E_vel = Y_ref[:, m:] - np.array([a.velocity for a in arm])
+        lam_p, lam_d = self.schedule.lambdas(E_pos.ravel(), E_vel.ravel())
         kp = lam_p.reshape(N, m) * self.schedule.position_output_gain
         kd = lam_d.reshape(N, m) * self.schedule.velocity_output_gain
-        J = np.array([obs.arm.J for obs in observations])
-        force = kp * E[:, :m] + kd * E[:, m:]
-        dq = np.array([obs.dq - obs.dqm for obs in observations])
-        tau = np.einsum("kmn,km->kn", J, force) + np.asarray(self.fast_gain) * dq
+        J = np.array([a.J for a in arm])
+        force = kp * E_pos + kd * E_vel
+        dq = np.array([obs.dq for obs in observations]) - np.array(
+            [obs.dqm for obs in observations]
+        )
+        tau = np.einsum("kmn,km->kn", J, force) + self._kv * dq
+        if self._null or self._gravity is not None:
+            tau = tau + np.array([self._extensions(obs) for obs in observations])
         logs = np.hstack([lam_p.reshape(N, m), lam_d.reshape(N, m), kp, kd])
         return tau, logs

@@ -218,8 +218,8 @@ class JointSpaceController(Controller):
     The controller state is z = [q_d, extra]: q_d (n entries, integrated with
     ż = q̇_d) followed by ``extra_state_size`` entries of the subclass (the parameter
     estimates of an adaptive law). :meth:`bind` builds the joint reference for the
-    plant's arm and refuses an arm with gravity (the baselines implement no gravity
-    compensation; flexarm's arms are space robots, :func:`flexarm.arm.load_arm`).
+    plant's arm. With gravity on, each baseline adds its own gravity term (Tomei's
+    g(q_d) and set-point offset, Spong's ĝ(q) in the slow model).
 
     Attributes:
         joint_reference: how q_d is derived from the reference model (keyword only).
@@ -232,15 +232,9 @@ class JointSpaceController(Controller):
         """A copy bound to the plant: joint reference built, per-joint gains checked.
 
         Raises:
-            ControllerError: gravity is on, the task is larger than the joint space, or
-                a gain has the wrong length.
+            ControllerError: the task is larger than the joint space, or a gain has the
+                wrong length.
         """
-        gravity = np.asarray(plant.arm.model.gravity.linear)
-        if np.any(gravity != 0.0):
-            raise ControllerError(
-                f"{self.name}: the arm has gravity {gravity.tolist()} m/s²; this baseline "
-                "has no gravity compensation (flexarm's arms are space robots)"
-            )
         bound = copy.copy(self)
         object.__setattr__(bound, "_joints", self.joint_reference.bind(plant.arm))
         bound._bind_extra(plant)

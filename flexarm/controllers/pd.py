@@ -20,9 +20,14 @@ a trajectory means in the flexible-joint literature; ``form="regulation"`` keeps
 Tomei's literal law for comparison. Both feed back only motor-side signals (q_m, q̇_m),
 which is the point of Tomei's controller: no link measurement and no model.
 
-Gravity: g ≡ 0 for flexarm's arms (space robots), so the gravity term and the motor
-set-point offset K⁻¹ g(q_d) of Tomei's paper vanish; binding to an arm with gravity is
-refused (:class:`~flexarm.controllers.joint_reference.JointSpaceController`).
+Gravity (Tomei 1991, Eq. 9): with gravity on, the law adds g(q_d) and moves the motor
+set-point by the spring deflection that carries it, q̃_d = q_d + K̂⁻¹ g(q_d)::
+
+    τ = K_p (q̃_d − q_m) + K_d (q̇_d − q̇_m) + g(q_d)         (regulation: − K_d q̇_m)
+
+with K̂ the nominal joint stiffness (``stiffness``, 500 N·m/rad). Still no link
+measurement: g is evaluated at the desired q_d. Without gravity (the note's space robot)
+both terms are zero and the law is the note's.
 
 q_d, q̇_d come from the closed-loop inverse kinematics of the reference-model output
 (:mod:`flexarm.controllers.joint_reference`).
@@ -55,6 +60,8 @@ class PDController(JointSpaceController):
         kd: K_d [N·m·s/rad], scalar or one per joint, >= 0 (note: 1000).
         form: ``"tracking"`` (default, K_d (q̇_d − q̇_m)) or ``"regulation"``
             (Tomei's literal −K_d q̇_m).
+        stiffness: K̂ [N·m/rad], scalar or one per joint, > 0, for the set-point offset
+            K̂⁻¹ g(q_d) (gravity only; note's nominal 500).
         joint_reference: how q_d is derived (keyword only; default CLIK, κ = 20 1/s).
     """
 
@@ -66,10 +73,12 @@ class PDController(JointSpaceController):
     kp: float | tuple[float, ...] = 3025.0
     kd: float | tuple[float, ...] = 1000.0
     form: PDForm = "tracking"
+    stiffness: float | tuple[float, ...] = 500.0
 
     def __post_init__(self) -> None:
         check_gain(self.kp, "pd.kp (K_p)", "N·m/rad", strict=True)
         check_gain(self.kd, "pd.kd (K_d)", "N·m·s/rad")
+        check_gain(self.stiffness, "pd.stiffness (K̂)", "N·m/rad", strict=True)
         if self.form not in PD_FORMS:
             raise ControllerError(f"pd.form must be one of {PD_FORMS}, got {self.form!r}")
 
@@ -77,15 +86,19 @@ class PDController(JointSpaceController):
         """Check K_p and K_d have one value or one per joint."""
         per_joint(self.kp, plant.n, "pd.kp (K_p)")
         per_joint(self.kd, plant.n, "pd.kd (K_d)")
+        per_joint(self.stiffness, plant.n, "pd.stiffness (K̂)")
 
     def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
         """τ [N·m] of the chosen form."""
         q_d = z[: self.joints.n]
         kp, kd = np.asarray(self.kp), np.asarray(self.kd)
+        arm = self.joints.arm
+        g = arm.gravity_torque(q_d) if arm.has_gravity else 0.0
+        qm_d = q_d + g / np.asarray(self.stiffness)  # = q_d without gravity
         if self.form == "regulation":
-            return kp * (q_d - obs.qm) - kd * obs.dqm
+            return kp * (qm_d - obs.qm) - kd * obs.dqm + g
         dq_d = self.joints.velocity(obs, q_d)
-        return kp * (q_d - obs.qm) + kd * (dq_d - obs.dqm)
+        return kp * (qm_d - obs.qm) + kd * (dq_d - obs.dqm) + g
 
     def log_names(self, plant: FlexibleJointArm) -> tuple[str, ...]:
         """The base's (q_d, ``joint_error``, ``ik_error``) and ``motor_error`` ‖q_d − q_m‖ [rad]."""

@@ -5,14 +5,17 @@ Spong, "Adaptive control of flexible joint manipulators", Systems & Control Lett
 quasi-steady-state (rigid) model and a fast boundary layer. The slow model is Eq. (1)
 plus Eq. (2) with q_m = q::
 
-    (M(q) + J_m) q̈ + C(q, q̇) q̇ = τ_s
+    (M(q) + J_m) q̈ + C(q, q̇) q̇ + g(q) = τ_s
 
 and the composite law is τ = τ_s + τ_f, with a Slotine–Li adaptive law on the slow model
 and a damping term on the fast one (sign as in the note's Eq. 11)::
 
     τ_f = K_v (q̇ − q̇_m)                                   damps the deflection rate
     q̇_r = q̇_d − Λ (q − q_d),   q̈_r = q̈_d − Λ (q̇ − q̇_d),   σ = q̇ − q̇_r
-    τ_s = (M̂(q) + Ĵ_m) q̈_r + Ĉ(q, q̇) q̇_r − K_d σ = Y(q, q̇, q̇_r, q̈_r) θ̂ − K_d σ
+    τ_s = (M̂(q) + Ĵ_m) q̈_r + Ĉ(q, q̇) q̇_r + ĝ(q) − K_d σ = Y(q, q̇, q̇_r, q̈_r) θ̂ − K_d σ
+
+(g ≡ 0 for the note's space robot; with gravity on, ĝ is Pinocchio's g(q) and, in the
+adaptive mode, part of the regressor: g is linear in the inertial parameters too.)
 
 The note assumes "perfect approximation": the estimates are the true matrices. That is
 the default here (``adaptive=False``): M from Pinocchio's CRBA, C from Pinocchio's
@@ -53,21 +56,22 @@ if TYPE_CHECKING:
 
 
 class SlotineLiRegressor:
-    """Exact regressor of the slow model: Y(q, q̇, q̇_r, q̈_r) θ = (M + J_m) q̈_r + C(q, q̇) q̇_r.
+    """Exact regressor of the slow model: Y θ = (M + J_m) q̈_r + C(q, q̇) q̇_r + g(q).
 
-    Pinocchio's ``computeJointTorqueRegressor`` gives R(q, v, a) with R π = M(q) a + C(q, v) v
-    (the RNEA; gravity is zero). Slotine–Li needs C(q, q̇) q̇_r with two *different*
+    Pinocchio's ``computeJointTorqueRegressor`` gives R(q, v, a) with
+    R π = M(q) a + C(q, v) v + g(q) (the RNEA). Slotine–Li needs C(q, q̇) q̇_r with two *different*
     velocities. With the Christoffel C, C(q, v) w = Σ_jk Γ_ijk v_k w_j and Γ_ijk is
     symmetric in (j, k), so (v, w) ↦ C(q, v) w is a symmetric bilinear form and by
     polarisation::
 
-        M a + C(q, v) w = ½ [R(q, v + w, 2a) − R(q, v, 0) − R(q, w, 0)] π
+        M a + C(q, v) w + g = ½ [R(q, v + w, 2a) − R(q, v, 0) − R(q, w, 0) + 3 R(q, 0, 0)] π
 
-    (three RNEA regressors; the M a term of the first is 2 M a / 2). The motor part is
-    J_m q̈_r = diag(q̈_r) J_m.
+    (the M a term of the first is 2 M a / 2; each R carries one g, so the bracket has
+    −g and 3 R(q, 0, 0) = 3 g restores +g; the fourth regressor is skipped without
+    gravity). The motor part is J_m q̈_r = diag(q̈_r) J_m.
 
     Args:
-        arm: the arm (gravity zero).
+        arm: the arm (with or without gravity).
         motor_inertia: J_m [kg·m²], shape (n,).
     """
 
@@ -75,6 +79,7 @@ class SlotineLiRegressor:
         self._model = arm.model
         self._data = arm.model.createData()
         self.n = arm.nq
+        self._gravity = arm.has_gravity
         links = [arm.model.inertias[j].toDynamicParameters() for j in range(1, arm.model.njoints)]
         self.true_parameters = np.concatenate(links + [np.asarray(motor_inertia, dtype=float)])
 
@@ -92,6 +97,8 @@ class SlotineLiRegressor:
         both = pin.computeJointTorqueRegressor(model, data, q, dq + dq_r, 2.0 * ddq_r).copy()
         both -= pin.computeJointTorqueRegressor(model, data, q, dq, zero)
         both -= pin.computeJointTorqueRegressor(model, data, q, dq_r, zero)
+        if self._gravity:
+            both += 3.0 * pin.computeJointTorqueRegressor(model, data, q, zero, zero)
         return np.hstack([0.5 * both, np.diag(ddq_r)])
 
 
@@ -190,7 +197,10 @@ class SpongController(JointSpaceController):
             return Y @ theta, sigma, Y
         arm = self.joints.arm
         Mbar = obs.arm.M + self._motor_inertia
-        return Mbar @ ddq_r + arm.coriolis_matrix(obs.q, obs.dq) @ dq_r, sigma, None
+        slow = Mbar @ ddq_r + arm.coriolis_matrix(obs.q, obs.dq) @ dq_r
+        if arm.has_gravity:
+            slow = slow + arm.gravity_torque(obs.q)
+        return slow, sigma, None
 
     def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
         """τ = τ_s + τ_f [N·m] (module docstring)."""

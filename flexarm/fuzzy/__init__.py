@@ -3,13 +3,15 @@
 * :mod:`.sets` -- membership sets (Eq. 16 and saturating end sets);
 * :mod:`.engine` -- :class:`MamdaniSystem`, MIN/MIN inference and the note's centre of
   gravity over the implied sets (Eqs. 17-25), exact and fast;
+* :mod:`.kernel` -- the engine's compiled inner loop (numba, optional: without it the
+  engine runs the same tables through numpy; :func:`active_kernel` says which);
 * :mod:`.note` -- the note's rule tables, gains and calibrated sets, and the per-axis
   :class:`FuzzyGainSchedule` (Eqs. 13-14);
 * :mod:`.export` -- the schedule as data (``fuzzy.json``) and its adaptation surface and
   curve (the note's Figs. 5 and 6).
 """
 
-from flexarm.fuzzy.engine import MamdaniBank, MamdaniSystem
+from flexarm.fuzzy.engine import MamdaniBank, MamdaniSystem, active_kernel
 from flexarm.fuzzy.export import (
     adaptation_curve,
     adaptation_surface,
@@ -37,6 +39,7 @@ __all__ = [
     "MamdaniSystem",
     "MembershipSet",
     "Sigmoid",
+    "active_kernel",
     "adaptation_curve",
     "adaptation_surface",
     "build_note_schedule",

@@ -1,7 +1,7 @@
 """A small Mamdani engine with the note's exact semantics (Sec. IV-C/D, Eqs. 17-25).
 
-One evaluation runs three separated steps, each a handful of numpy calls with no Python
-loop over rules (the engine runs inside every right-hand side of the simulation):
+One evaluation runs three separated steps (the engine runs inside every right-hand side
+of the simulation, so neither implementation below loops over rules in Python):
 
 1. **fuzzification** -- the membership of every crisp input in each of its sets
    (Eqs. 15-16);
@@ -18,13 +18,24 @@ stores its ``mu_j`` sorted, with cumulative sums of ``w_j mu_j`` and of ``w_j``;
 ``np.searchsorted`` then gives every rule's area exactly (to rounding), without
 materialising the 100-point clipped curves. An interval type-2 variant would replace the
 fuzzification and inference steps by lower/upper pairs and keep this structure.
+
+Two implementations run these steps on the same compiled tables: the numpy one below (a
+handful of array calls per step), and a compiled per-row loop
+(:mod:`flexarm.fuzzy.kernel`, numba) that allocates nothing and costs a few microseconds
+per control step, several times less (docs/performance.md). The compiled one is used
+when numba imports; the environment variable ``FLEXARM_FUZZY_KERNEL`` (``numba`` or
+``numpy``) forces either. Tests hold both equal to each other and to the literal
+algorithm of the note to 1e-12.
 """
 
 from __future__ import annotations
 
 import math
 import operator
+import os
 from dataclasses import dataclass, field
+from functools import cache
+from types import ModuleType
 from typing import Literal
 
 import numpy as np
@@ -41,7 +52,8 @@ from flexarm.fuzzy.sets import (
     Sigmoid,
 )
 
-__all__ = ["AREA_RULES", "CENTER_RULES", "MamdaniBank", "MamdaniSystem", "Rule"]
+__all__ = ["AREA_RULES", "CENTER_RULES", "KERNELS", "MamdaniBank", "MamdaniSystem", "Rule",
+           "active_kernel"]
 
 AREA_RULES = ("trapezoid", "sum")
 """Quadratures for the areas of Eq. (25): the trapezoid rule, or the plain sum of the
@@ -62,6 +74,40 @@ _SET_CLASSES = (Gauss, GaussLeftShoulder, GaussRightShoulder, Sigmoid)
 # firing strength exact only to ulp(_KEY_STRIDE * k); since A(alpha) is continuous, a
 # misplaced breakpoint changes an area by at most w_j * ulp(_KEY_STRIDE * k) (~1e-16).
 _KEY_STRIDE = 2.0
+
+_BUCKET_SHIFT = 50  # the kernel's breakpoint index: 4 buckets per octave (kernel.py)
+
+KERNELS = ("numba", "numpy")
+"""Implementations of the evaluation: the compiled loop (needs numba) and plain numpy."""
+_KERNEL_VARIABLE = "FLEXARM_FUZZY_KERNEL"
+
+
+@cache
+def _kernel_module() -> ModuleType | None:
+    """The compiled kernel module, or None for the numpy path (read once per process)."""
+    choice = os.environ.get(_KERNEL_VARIABLE, "")
+    if choice not in ("", *KERNELS):
+        raise FuzzyError(f"{_KERNEL_VARIABLE} must be one of {KERNELS} or unset, got "
+                         f"{choice!r}")
+    if choice == "numpy":
+        return None
+    try:
+        from flexarm.fuzzy import kernel
+    except Exception as exc:  # no numba, or one that cannot load (version, cache folder)
+        if choice == "numba":
+            raise FuzzyError(f"{_KERNEL_VARIABLE}=numba but numba does not import ({exc}); "
+                             "install the 'fast' extra: pip install 'flexarm[fast]'") from exc
+        return None  # the numpy path: the same numbers, slower
+    return kernel
+
+
+def active_kernel() -> str:
+    """Which implementation evaluates the fuzzy systems: ``"numba"`` or ``"numpy"``.
+
+    ``"numba"`` when numba imports, unless the environment variable
+    ``FLEXARM_FUZZY_KERNEL`` says ``numpy``; both give the same numbers to rounding.
+    """
+    return "numpy" if _kernel_module() is None else "numba"
 
 
 @dataclass(frozen=True)
@@ -89,6 +135,7 @@ class _Tables:
     keys: NDArray[np.float64]  # (sum_k (P_k + 1),) sorted sampled memberships, offset
     table: NDArray[np.float64]  # (len(keys) + 1, 2): sums passed and not passed
     num_den: NDArray[np.float64]  # (R, 2 n_systems): b_i and 1 in the system's columns
+    kernel_args: tuple[NDArray | int, ...]  # the same tables laid out for fuzzy.kernel
 
 
 def _sample(system: MamdaniSystem) -> tuple[NDArray[np.float64], NDArray[np.float64],
@@ -130,6 +177,8 @@ def _compile(systems: tuple[MamdaniSystem, ...], columns: tuple[tuple[int, ...],
     key_offset: list[float] = []
     keys: list[NDArray[np.float64]] = []
     table: list[NDArray[np.float64]] = []
+    blocks: list[NDArray[np.float64]] = []  # the kernel's table, per output set
+    rule_rows: list[list[int]] = []  # per rule, the kernel's (premises, output set, system)
     num_den = np.zeros((sum(len(system.rules) for system in systems), 2 * len(systems)))
     k_global = r_global = 0
     for s_idx, (system, cols) in enumerate(zip(systems, columns, strict=True)):
@@ -154,23 +203,35 @@ def _compile(systems: tuple[MamdaniSystem, ...], columns: tuple[tuple[int, ...],
                     d_high.append(0.0 if isinstance(ms, GaussRightShoulder) else reach)
         _, w, sampled, centers = _sample(system)
         order = np.argsort(sampled, axis=1, kind="stable")
-        mu_sorted = np.take_along_axis(sampled, order, axis=1)
+        mu_set = np.take_along_axis(sampled, order, axis=1)
         w_sorted = w[order]
         for k in range(len(system.output_sets)):
             offset = _KEY_STRIDE * (k_global + k)
-            keys.append(np.append(mu_sorted[k], 1.5) + offset)  # 1.5: the sentinel
+            keys.append(np.append(mu_set[k], 1.5) + offset)  # 1.5: the sentinel
             table.append(np.column_stack([
-                np.concatenate([[0.0], np.cumsum(w_sorted[k] * mu_sorted[k])]),
+                np.concatenate([[0.0], np.cumsum(w_sorted[k] * mu_set[k])]),
                 w.sum() - np.concatenate([[0.0], np.cumsum(w_sorted[k])])]))
+            blocks.append(np.column_stack([np.append(mu_set[k], np.inf), table[-1],
+                                           np.full(mu_set.shape[1] + 1, centers[k])]))
         for ant, k in system.rules:
             for p in range(n_premises):  # a missing premise repeats the first: min(a, a) = a
                 i = p if p < system.n_inputs else 0
                 antecedents[p].append(first[i] + ant[i])
             key_offset.append(_KEY_STRIDE * (k_global + k))
+            rule_rows.append([a[-1] for a in antecedents] + [k_global + k, s_idx])
             num_den[r_global, 2 * s_idx] = centers[k]
             num_den[r_global, 2 * s_idx + 1] = 1.0
             r_global += 1
         k_global += len(system.output_sets)
+    set_half_a = np.zeros(len(center))
+    set_half_a[sigmoid] = half_a
+    all_table = np.concatenate([*table, [[0.0, 0.0]]])  # last row: where a NaN sorts
+    kernel_args = (  # the layout of flexarm/fuzzy/kernel.py
+        np.column_stack([set_column, center, nhiv, d_low, d_high, set_half_a]).astype(float),
+        np.array(rule_rows, dtype=np.intp),
+        np.concatenate(blocks),
+        *_bucket_index(blocks),
+    )
     return _Tables(
         set_column=np.array(set_column, dtype=np.intp),
         center=np.array(center),
@@ -182,9 +243,30 @@ def _compile(systems: tuple[MamdaniSystem, ...], columns: tuple[tuple[int, ...],
         antecedents=tuple(np.array(a, dtype=np.intp) for a in antecedents),
         key_offset=np.array(key_offset),
         keys=np.concatenate(keys),
-        table=np.concatenate([*table, [[0.0, 0.0]]]),  # last row: where a NaN sorts
+        table=all_table,
         num_den=num_den,
+        kernel_args=kernel_args,
     )
+
+
+def _bucket_index(blocks: list[NDArray[np.float64]]) -> tuple[NDArray[np.int32], int]:
+    """The kernel's bucket index of the breakpoints: (K, 1 + B) first rows, and bucket0.
+
+    Bucket b holds the floats x >= 0 with ``bits(x) >> _BUCKET_SHIFT == b``; they run
+    from the one of the smallest positive breakpoint to the one of 1.0 (memberships and
+    firing strengths are in [0, 1]).
+    """
+    mu = np.concatenate([block[:-1, 0] for block in blocks])
+    bucket0 = int(mu[mu > 0.0].min().view(np.int64) >> _BUCKET_SHIFT)
+    top = int(np.float64(1.0).view(np.int64) >> _BUCKET_SHIFT)
+    lows = (np.arange(bucket0, top + 1, dtype=np.int64) << _BUCKET_SHIFT).view(np.float64)
+    index = np.empty((len(blocks), 1 + lows.size), dtype=np.int32)
+    first = 0
+    for k, block in enumerate(blocks):
+        index[k, 0] = first
+        index[k, 1:] = first + np.searchsorted(block[:-1, 0], lows, side="left")
+        first += block.shape[0]
+    return index, bucket0
 
 
 def _fuzzify(t: _Tables, X: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -236,11 +318,40 @@ def _defuzzify(t: _Tables, areas: NDArray[np.float64]) -> NDArray[np.float64] | 
     return sums[:, 0::2] / den
 
 
-def _run(t: _Tables, X: NDArray[np.float64]) -> NDArray[np.float64] | None:
+def _run_numpy(t: _Tables, X: NDArray[np.float64]) -> NDArray[np.float64] | None:
     """Fuzzification, inference and defuzzification of X (N, columns) -> (N, n_systems)."""
     if X.shape[0] == 0:
         return np.empty((0, t.num_den.shape[1] // 2))
     return _defuzzify(t, _infer(t, _fuzzify(t, X)))
+
+
+def _run_compiled(kernel: ModuleType, t: _Tables, X: NDArray[np.float64]
+                  ) -> NDArray[np.float64] | None:
+    """:func:`_run_numpy` by the compiled kernel (the same numbers to rounding)."""
+    out, status = kernel.run(np.ascontiguousarray(X), *t.kernel_args)
+    return out.T if status == kernel.OK else None
+
+
+def _run(t: _Tables, X: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """Outputs (N, n_systems) of X (N, columns) by the active kernel; None where undefined."""
+    kernel = _kernel_module()
+    if kernel is None:
+        return _run_numpy(t, X)
+    return _run_compiled(kernel, t, X)
+
+
+def _scaled_inputs(a: NDArray[np.float64], b: NDArray[np.float64],
+                   scaling: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """Inputs (N, columns): column c is clip(g_c e, -1, 1), (source_c, g_c) = scaling[c].
+
+    e is a where the source is 0, b otherwise. None if an entry of a or b is not finite.
+    """
+    X = np.where(scaling[:, 0] != 0.0, b[:, None], a[:, None])
+    with np.errstate(over="ignore"):  # a huge error saturates: inf clips to 1 below
+        X *= scaling[:, 1]
+    if not np.isfinite(X).all() and not (np.isfinite(a).all() and np.isfinite(b).all()):
+        return None
+    return np.minimum(np.maximum(X, -1.0, out=X), 1.0, out=X)
 
 
 def _no_output_error(X: NDArray[np.float64], what: str) -> FuzzyError:
@@ -431,6 +542,25 @@ class MamdaniBank:
         if out is None:
             raise _no_output_error(X, "MamdaniBank")
         return out
+
+    def _evaluate_scaled(self, a: NDArray[np.float64], b: NDArray[np.float64],
+                         scaling: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """Outputs (n_systems, N) on the inputs of :func:`_scaled_inputs` (unchecked).
+
+        The hot path of a gain schedule: with the compiled kernel, scaling, clipping and
+        evaluation are one call. Returns None if an entry of a or b is not finite.
+        """
+        kernel = _kernel_module()
+        if kernel is not None:
+            out, status = kernel.run_scaled(a, b, scaling, *self._tables.kernel_args)
+            if status == kernel.OK:
+                return out
+            if status == kernel.NONFINITE_ERROR:
+                return None
+        X = _scaled_inputs(a, b, scaling)
+        if X is None:
+            return None
+        return self._evaluate(X).T
 
 
 def _as_float_array(value: ArrayLike, name: str) -> NDArray[np.float64]:

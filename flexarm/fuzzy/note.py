@@ -129,7 +129,7 @@ class FuzzyGainSchedule:
     position_output_gain: float
     velocity_output_gain: float
     _bank: MamdaniBank = field(init=False, repr=False, compare=False)
-    _gains: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    _scaling: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name, system, n in (("position_system", self.position_system, 2),
@@ -151,10 +151,13 @@ class FuzzyGainSchedule:
         for name in ("velocity_input_gain", "position_output_gain", "velocity_output_gain"):
             object.__setattr__(self, name, _positive(name, getattr(self, name)))
         # Columns of the normalised input matrix: (u_pos, u_vel for lambda_p, u_vel for
-        # lambda_d); both systems run in one pass.
+        # lambda_d), read from (e_pos, e_vel, e_vel) with their gains; both systems run in
+        # one pass.
         object.__setattr__(self, "_bank", MamdaniBank(
             (self.position_system, self.velocity_system), ((0, 1), (2,))))
-        object.__setattr__(self, "_gains", np.array([*g, self.velocity_input_gain]))
+        # (source: 0 e_pos, 1 e_vel; gain) of each column
+        object.__setattr__(self, "_scaling", np.array(
+            [[0.0, g[0]], [1.0, g[1]], [1.0, self.velocity_input_gain]]))
 
     def lambdas(self, e_pos: ArrayLike, e_vel: ArrayLike
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -177,18 +180,13 @@ class FuzzyGainSchedule:
         if ep.ndim != 1 or ep.shape != ev.shape:
             raise FuzzyError(f"e_pos and e_vel must both have shape (m,), got {ep.shape} and "
                              f"{ev.shape}")
-        U = np.empty((ep.shape[0], 3))
-        U[:, 0] = ep
-        U[:, 1] = ev
-        U[:, 2] = ev
-        with np.errstate(over="ignore"):  # a huge error saturates: inf clips to 1 below
-            U *= self._gains
-        if not np.isfinite(U).all():
+        # u = clip(g e) in [-1, 1] (a huge error saturates), then both systems
+        lam = self._bank._evaluate_scaled(ep, ev, self._scaling)
+        if lam is None:  # an error is NaN or infinite: name it
             _check_finite(ep, "e_pos")
             _check_finite(ev, "e_vel")
-        np.minimum(np.maximum(U, -1.0, out=U), 1.0, out=U)  # normalised inputs in [-1, 1]
-        lam = self._bank._evaluate(U)  # U is built here, of the right shape
-        return lam[:, 0], lam[:, 1]
+            raise FuzzyError("e_pos and e_vel must be finite")  # not reached
+        return lam[0], lam[1]
 
 
 def _positive(name: str, value: object) -> float:
