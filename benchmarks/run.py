@@ -253,13 +253,18 @@ def bench_batch(quick: bool, workers: int = 2) -> dict[str, Any]:
 
 def machine() -> dict[str, Any]:
     """What the numbers were measured on, and how loaded it was."""
-    import numba
     import pinocchio
     import scipy
 
+    try:
+        import numba
+
+        numba_version = numba.__version__
+    except ImportError:
+        numba_version = None
     return {"cpus": os.cpu_count(), "python": platform.python_version(),
             "numpy": np.__version__, "scipy": scipy.__version__,
-            "pinocchio": pinocchio.__version__, "numba": numba.__version__,
+            "pinocchio": pinocchio.__version__, "numba": numba_version,
             "load_average_start": list(os.getloadavg())}
 
 

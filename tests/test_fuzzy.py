@@ -209,9 +209,10 @@ def test_bank_validation():
 def kernel(request, monkeypatch):
     """Run a test on the compiled kernel and on the numpy fallback (engine.KERNELS)."""
     if request.param == "numba":
-        pytest.importorskip("numba")
-        from flexarm.fuzzy import kernel as compiled
-
+        try:
+            from flexarm.fuzzy import kernel as compiled
+        except Exception as exc:  # as the engine does: no numba, the numpy path only
+            pytest.skip(f"numba does not import: {exc}")
         monkeypatch.setattr(engine, "_kernel_module", lambda: compiled)
     else:
         monkeypatch.setattr(engine, "_kernel_module", lambda: None)

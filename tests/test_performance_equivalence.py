@@ -51,16 +51,12 @@ FUZZY_EXACT = 1e-12
 
 @pytest.fixture(scope="module")
 def compiled():
-    pytest.importorskip("numba")
-    from flexarm.fuzzy import kernel
-
+    """The compiled kernel module; skip where numba does not import (as the engine does)."""
+    try:
+        from flexarm.fuzzy import kernel
+    except Exception as exc:
+        pytest.skip(f"numba does not import: {exc}")
     return kernel
-
-
-@pytest.fixture
-def numpy_only(monkeypatch):
-    """Force the numpy fuzzy path, as on a machine without numba."""
-    monkeypatch.setattr(engine, "_kernel_module", lambda: None)
 
 
 def _random_system(rng):
@@ -130,6 +126,7 @@ def test_compiled_kernel_reports_what_the_numpy_engine_reports(compiled):
 
 
 def test_the_notes_lambdas_are_the_same_with_and_without_numba(compiled, monkeypatch):
+    monkeypatch.setattr(engine, "_kernel_module", lambda: compiled)
     rng = np.random.default_rng(7)
     e_pos = np.concatenate([rng.normal(0, 0.1, 500), [0.0, 1e300, -1e300, 2.0, -2.0]])
     e_vel = np.concatenate([rng.normal(0, 2.0, 500), [0.0, -1e300, 1e300, 30.0, -30.0]])
@@ -144,7 +141,8 @@ def test_the_notes_lambdas_are_the_same_with_and_without_numba(compiled, monkeyp
         NOTE.lambdas([0.0, 0.0], [0.0, np.inf])
 
 
-def test_nonfinite_errors_are_named_on_the_compiled_path(compiled):
+def test_nonfinite_errors_are_named_on_the_compiled_path(compiled, monkeypatch):
+    monkeypatch.setattr(engine, "_kernel_module", lambda: compiled)
     assert engine.active_kernel() == "numba"
     with pytest.raises(FuzzyError, match=r"e_pos\[0\] must be finite, got nan"):
         NOTE.lambdas([np.nan], [0.0])
@@ -313,22 +311,14 @@ def test_sampled_outputs_equal_the_right_hand_sides_functions(nominal):
                                    atol=1e-12)
 
 
-def test_the_nominal_run_is_the_same_without_numba(nominal, numpy_only):
-    """The whole nominal run on the numpy fuzzy path against the default path."""
-    pytest.importorskip("numba")
+def test_the_nominal_run_is_the_same_without_numba(nominal, compiled, monkeypatch):
+    """The whole nominal run on the numpy fuzzy path against the compiled one."""
+    monkeypatch.setattr(engine, "_kernel_module", lambda: compiled)
+    fast = simulate(nominal, FuzzyAdaptiveController(), square(), duration=20.0)
+    monkeypatch.setattr(engine, "_kernel_module", lambda: None)
     slow = simulate(nominal, FuzzyAdaptiveController(), square(), duration=20.0)
-    numpy_only_kernel = engine.active_kernel()
-    from flexarm.fuzzy import kernel
-
-    engine_module = engine  # restore the compiled kernel for the second run
-    saved = engine_module._kernel_module
-    engine_module._kernel_module = lambda: kernel
-    try:
-        fast = simulate(nominal, FuzzyAdaptiveController(), square(), duration=20.0)
-    finally:
-        engine_module._kernel_module = saved
-    assert numpy_only_kernel == "numpy"
     # rounding-level differences of the lambdas (1e-14) pass through the adaptive steps;
-    # a micrometre is a million times below the run's millimetre accuracy
+    # a micrometre is a thousand times below the run's accuracy (0.014 mm) and the target
     gap = np.max(np.linalg.norm(fast.position - slow.position, axis=1))
     assert gap < 1e-6
+    np.testing.assert_allclose(fast.logs["lambda1"], slow.logs["lambda1"], atol=1e-6)

@@ -96,7 +96,7 @@ def _kernel_module() -> ModuleType | None:
     except Exception as exc:  # no numba, or one that cannot load (version, cache folder)
         if choice == "numba":
             raise FuzzyError(f"{_KERNEL_VARIABLE}=numba but numba does not import ({exc}); "
-                             "install the 'fast' extra: pip install 'flexarm[fast]'") from exc
+                             "install it: pip install numba") from exc
         return None  # the numpy path: the same numbers, slower
     return kernel
 

@@ -44,7 +44,7 @@ class LinearJoints:
 
     def motor_friction(self, dqm: np.ndarray) -> np.ndarray:
         """Zero: the note's linear model has no friction."""
-        return np.zeros_like(dqm)
+        return np.zeros(dqm.shape)
 
     def coupling(self) -> None:
         """None: the linear model neglects motor-link inertial coupling."""
