@@ -4,6 +4,8 @@
 ``flexarm animate``       one run as a self-contained HTML animation (meshcat)
 ``flexarm reproduce``     the note's Section V: 3 controllers x 3 plants, Figs. 2-18, report.md
 ``flexarm fuzzy-export``  the note's fuzzy system as data, with its adaptation surface and curve
+``flexarm sweep``         a robustness study on Dask, results in SQLite, resumable
+``flexarm sweep-report``  its plots and summary
 ``flexarm urdf show``     a URDF's joints, links, masses, lengths, inertias and chain
 ``flexarm urdf edit``     a copy of a URDF with link masses or lengths changed
 
@@ -20,13 +22,15 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from flexarm.errors import FlexarmError, SimulationError
+from flexarm.errors import ClusterError, FlexarmError, SimulationError
 from flexarm.scenario import CONTROLLERS, Scenario, builtin_names, load_scenario
+from flexarm.sweep.cli import register as register_sweep
+from flexarm.urdf_tools import register as register_urdf
 
 if TYPE_CHECKING:
     from flexarm.simulate import SimulationResult
 
-_RUNTIME_ERRORS = (SimulationError,)
+_RUNTIME_ERRORS = (SimulationError, ClusterError)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -93,9 +97,8 @@ def _parser() -> argparse.ArgumentParser:
     fz.add_argument("--out", type=Path, required=True, help="output folder")
     fz.set_defaults(run=_fuzzy_export)
 
-    from flexarm.urdf_tools import register as register_urdf
-
     register_urdf(sub)
+    register_sweep(sub)
     return parser
 
 
@@ -180,8 +183,7 @@ def _animate(args: argparse.Namespace) -> None:
 def _simulate(args: argparse.Namespace) -> None:
     from flexarm.figures import plot_tracking
     from flexarm.reproduce import run_scenario
-    from flexarm.results import check_output_dir, prepare_output_dir, write_json
-    from flexarm.results import write_timeseries
+    from flexarm.results import check_output_dir, prepare_output_dir, write_json, write_timeseries
 
     scenario = _scenario(args)
     out: Path = args.out

@@ -41,3 +41,7 @@ class SimulationError(FlexarmError):
 
 class ExportError(FlexarmError):
     """Results, figures or animations cannot be written."""
+
+
+class ClusterError(FlexarmError):
+    """The Dask cluster of a sweep cannot be started or reached, or was lost."""

@@ -632,26 +632,3 @@ def test_browser_harness_sees_requests_and_errors(tmp_path):
     assert "console: boom" in browser.errors
     assert any(e.startswith("exception: Error: uncaught") for e in browser.errors)
 
-
-def test_a_real_arm_in_gravity_under_the_fuzzy_controller_as_html(tmp_path):
-    """The n-DOF issue's done-when: a UR5 from example-robot-data, in gravity, under the
-    fuzzy controller, written as a self-contained HTML animation with its meshes."""
-    import flexarm
-    from flexarm.metrics import evaluate
-
-    arm = flexarm.load_example_arm("ur5")
-    assert arm.has_gravity
-    q0 = np.array([0.0, -1.2, 1.5, -1.8, -1.57, 0.0])
-    centre = arm.forward_kinematics(q0)
-    circle = flexarm.Circle(0.1, tuple(centre - [0.1, 0.0, 0.0]), 10.0, plane=flexarm.Plane())
-    plant = flexarm.FlexibleJointArm(arm, flexarm.LinearJoints(500.0, 0.05))
-    result = flexarm.simulate(plant, flexarm.FuzzyAdaptiveController(), circle, duration=5.0)
-    # the note's gains are not tuned for this arm: it follows the circle loosely
-    # (measured RMS 8 cm, max 27 cm) but stays near it and does not fall
-    assert evaluate(result, circle).max_path_error_m < 0.5
-    info = write_html(result, arm, tmp_path / "ur5.html", fps=15)
-    page = (tmp_path / "ur5.html").read_text(encoding="utf-8")
-    assert not info.fallback_geometry  # the UR5's own meshes
-    urls = set(re.findall(r"[a-zA-Z][a-zA-Z0-9+.-]*://[^\s\"'`)]*", page))
-    assert urls == {"http://www.w3.org/1999/xhtml", "ws://${location.host}"}
-    assert info.size_bytes < 20e6

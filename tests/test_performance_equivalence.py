@@ -160,7 +160,7 @@ def test_kernel_choice_by_environment(monkeypatch):
     monkeypatch.setitem(sys.modules, "flexarm.fuzzy.kernel", None)
     monkeypatch.delattr(flexarm.fuzzy, "kernel", raising=False)
     monkeypatch.setenv("FLEXARM_FUZZY_KERNEL", "numba")
-    with pytest.raises(FuzzyError, match=r"numba does not import .*pip install 'flexarm\[fast\]'"):
+    with pytest.raises(FuzzyError, match=r"numba does not import .*pip install numba"):
         choose()
     monkeypatch.delenv("FLEXARM_FUZZY_KERNEL")
     assert choose() is None  # unset: the numpy fallback, silently

@@ -1,0 +1,49 @@
+"""Robustness sweeps: grids and Monte-Carlo designs over scenario parameters, on Dask.
+
+The note tests robustness at two stiffnesses (k = 500 and 200 N·m/rad) and one nonlinear
+joint model; a sweep maps a metric over any numeric scenario parameter, for every
+controller, on a local Dask cluster or an existing one (docs/sweeps.md). The flow:
+
+* :mod:`.spec`: what runs (the variations, the design, stable run ids);
+* :mod:`.worker`: the Dask task (one whole run, plain data in and out);
+* :mod:`.cluster`: where it runs (a local cluster, or a scheduler's address);
+* :mod:`.store`: the results store ``DIR/results.sqlite`` (resumable, never half-written);
+* :mod:`.runner`: running or resuming a sweep;
+* :mod:`.report`: plots and summaries; :mod:`.cli`: ``flexarm sweep`` and ``sweep-report``.
+
+Dask is optional (``pip install 'flexarm[sweep]'``); it is imported only to run a sweep.
+"""
+
+from flexarm.sweep.cluster import ClusterError, open_cluster
+from flexarm.sweep.report import write_report
+from flexarm.sweep.runner import SweepSummary, run_sweep, timeseries_path
+from flexarm.sweep.spec import (
+    DISTRIBUTIONS,
+    Distribution,
+    Grid,
+    Run,
+    SweepSpec,
+    check_path,
+    numeric_parameters,
+    parse_variation,
+)
+from flexarm.sweep.store import ResultStore, RunRecord
+
+__all__ = [
+    "DISTRIBUTIONS",
+    "ClusterError",
+    "Distribution",
+    "Grid",
+    "ResultStore",
+    "Run",
+    "RunRecord",
+    "SweepSpec",
+    "SweepSummary",
+    "check_path",
+    "numeric_parameters",
+    "open_cluster",
+    "parse_variation",
+    "run_sweep",
+    "timeseries_path",
+    "write_report",
+]

@@ -1,0 +1,128 @@
+"""The ``flexarm sweep`` and ``flexarm sweep-report`` sub-commands.
+
+``flexarm sweep``         run (or resume) a grid or Monte-Carlo sweep on Dask into DIR
+``flexarm sweep-report``  robustness plots and a CSV/Markdown summary of DIR
+
+:func:`register` adds both to the ``flexarm`` parser; they follow its conventions (the
+handler is ``args.run(args)``, errors are :class:`~flexarm.errors.FlexarmError`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from flexarm.errors import ScenarioError
+from flexarm.scenario import builtin_names
+
+_VARY_HELP = (
+    "a varied parameter by its dotted scenario path: PATH=START:STOP:COUNT (COUNT evenly "
+    "spaced values, both ends included), PATH=VALUE, or with --samples a distribution "
+    "PATH=uniform:LOW:HIGH, loguniform:LOW:HIGH, normal:MEAN:STD, lognormal:MEDIAN:SIGMA "
+    "(repeat for several; docs/sweeps.md)"
+)
+
+
+def register(subparsers: Any) -> None:
+    """Add ``sweep`` and ``sweep-report`` to the ``flexarm`` sub-command parsers."""
+    sweep = subparsers.add_parser(
+        "sweep", help="robustness sweep (grid or Monte-Carlo) on Dask, resumable",
+        description="Run every combination of the varied parameters (or N random draws) "
+                    "with every controller on a Dask cluster; results go to DIR/results.sqlite "
+                    "as they arrive, and re-running the command resumes.",
+    )
+    sweep.add_argument("--scenario", default="nominal",
+                       help=f"built-in scenario ({', '.join(builtin_names())}) or a TOML file "
+                            "(default: nominal)")
+    sweep.add_argument("--controllers", help="comma-separated controllers, e.g. fuzzy,pd,spong "
+                                             "(default: the scenario's)")
+    sweep.add_argument("--vary", action="append", default=[], metavar="PATH=SPEC", help=_VARY_HELP)
+    sweep.add_argument("--samples", type=int, help="random design: number of points to draw")
+    sweep.add_argument("--seed", type=int, help="seed of the random design (default 0)")
+    sweep.add_argument("--duration", type=float, help="simulated time of every run [s]")
+    sweep.add_argument("--out", type=Path, required=True, help="results folder (DIR)")
+    where = sweep.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int,
+                       help="local worker processes (default: one per core)")
+    where.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                       help="run on an existing Dask cluster instead of a local one")
+    sweep.add_argument("--retry-failed", action="store_true",
+                       help="run again the runs stored as failed")
+    sweep.add_argument("--keep-timeseries", action="store_true",
+                       help="also write DIR/timeseries/<run id>.csv")
+    sweep.set_defaults(run=_sweep)
+
+    report = subparsers.add_parser(
+        "sweep-report", help="robustness plots and summary tables of a sweep",
+        description="Plot metrics against the varied parameters, per controller, and write "
+                    "summary.csv and summary.md.",
+    )
+    report.add_argument("folder", type=Path, metavar="DIR",
+                        help="a folder written by flexarm sweep")
+    report.add_argument("--metric", action="append", dest="metrics", metavar="NAME",
+                        help="a metric to plot (repeatable; default: overshoot_m and "
+                             "rms_path_error_m; any key of metrics.json)")
+    report.add_argument("--out", type=Path, help="where to write (default: DIR/report)")
+    report.set_defaults(run=_report)
+
+
+def _controllers(text: str | None, scenario: Any) -> tuple[str, ...]:
+    if text is None:
+        return (str(scenario.section("controller").get("kind", "fuzzy")),)
+    return tuple(c.strip() for c in text.split(",") if c.strip())
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM raises KeyboardInterrupt, so that ``kill PID`` shuts the cluster down too."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _sweep(args: argparse.Namespace) -> None:
+    from flexarm.scenario import load_scenario
+    from flexarm.sweep.runner import run_sweep
+    from flexarm.sweep.spec import SweepSpec, parse_variation
+
+    if args.seed is not None and args.samples is None:
+        raise ScenarioError("--seed needs --samples (the random design)")
+    scenario = load_scenario(args.scenario)
+    spec = SweepSpec(
+        scenario=scenario,
+        controllers=_controllers(args.controllers, scenario),
+        variations=tuple(parse_variation(v) for v in args.vary),
+        samples=args.samples,
+        seed=0 if args.seed is None else args.seed,
+        duration=args.duration,
+    )
+    with _sigterm_as_interrupt():
+        summary = run_sweep(
+            spec, args.out, workers=args.workers, scheduler=args.scheduler,
+            retry_failed=args.retry_failed, keep_timeseries=args.keep_timeseries,
+            progress=True,
+        )
+    kept = f", {summary.skipped_failed} failed kept" if summary.skipped_failed else ""
+    print(f"{summary.total} runs: {summary.ran} run now ({summary.done} done, {summary.failed} "
+          f"failed), {summary.skipped_done} already done{kept} -> {args.out}")
+
+
+def _report(args: argparse.Namespace) -> None:
+    from flexarm.sweep.report import DEFAULT_METRICS, write_report
+
+    files = write_report(args.folder, args.out, tuple(args.metrics or DEFAULT_METRICS))
+    print(f"sweep report: {', '.join(p.name for p in files)} -> {files[0].parent}")

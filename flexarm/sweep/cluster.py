@@ -1,0 +1,161 @@
+"""Where a sweep runs: a local Dask cluster (the default) or an existing one.
+
+The local cluster is a :class:`distributed.LocalCluster` of worker processes (one per
+core unless told otherwise), one thread each, bound to 127.0.0.1, without dashboards.
+Its worker processes ignore SIGINT, so that Ctrl-C reaches only the sweep's client, which
+then shuts them down in order; they also exit by themselves when the client process dies
+(even by ``kill -9``), through Dask's parent-alive pipe.
+
+An existing cluster is reached through its scheduler's address (``tcp://HOST:PORT``); its
+workers need flexarm importable (the same version as the client) and, for scenarios with
+relative file paths, the same files at the same paths. Start one with::
+
+    dask scheduler --host 0.0.0.0 --port 8786          # prints tcp://HOST:8786
+    dask worker tcp://HOST:8786 --nworkers 8 --nthreads 1   # on every machine
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import signal
+import threading
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+from flexarm.errors import ClusterError
+
+#: How long to wait for a scheduler to answer, and for its first worker [s].
+CONNECT_TIMEOUT_S = 20.0
+WORKER_TIMEOUT_S = 60.0
+
+
+@dataclass(frozen=True)
+class Connection:
+    """A client connected to a cluster.
+
+    Attributes:
+        client: the :class:`distributed.Client`.
+        description: the cluster, for messages (``a local cluster of 2 worker processes``).
+        threads: worker threads of the cluster when connected (runs at a time).
+        external: True for a cluster this sweep did not start (its tasks are cancelled,
+            the cluster is left running, on exit).
+    """
+
+    client: Any
+    description: str
+    threads: int
+    external: bool
+
+
+def _distributed() -> Any:
+    try:
+        import distributed
+    except ImportError as exc:
+        raise ClusterError(
+            "flexarm sweep needs Dask's distributed scheduler: pip install 'flexarm[sweep]' "
+            f"(or pip install 'dask[distributed]'); {exc}"
+        ) from exc
+    return distributed
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """Ignore SIGINT while worker processes are spawned (the disposition is inherited)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _check_workers(client: Any, where: str) -> int:
+    """Threads of the cluster's workers; ClusterError if a worker cannot import flexarm."""
+    try:
+        files = client.run(_flexarm_location)
+    except Exception as exc:  # a worker without flexarm fails to unpickle the probe
+        raise ClusterError(
+            f"the workers of {where} cannot run flexarm ({type(exc).__name__}: {exc}); "
+            "install flexarm in the workers' environment"
+        ) from exc
+    if not files:
+        raise ClusterError(f"{where} has no workers")
+    return int(sum(client.nthreads().values()))
+
+
+def _flexarm_location() -> str:
+    import flexarm.sweep.worker
+
+    return str(flexarm.sweep.worker.__file__)
+
+
+@contextlib.contextmanager
+def open_cluster(
+    workers: int | None = None, scheduler: str | None = None
+) -> Iterator[Connection]:
+    """A connected Dask client; everything it started is shut down on exit.
+
+    Args:
+        workers: number of local worker processes (default: one per core); only
+            without ``scheduler``.
+        scheduler: address of an existing scheduler (``tcp://HOST:PORT``); the cluster
+            is left running on exit, only this client disconnects.
+
+    Yields:
+        The :class:`Connection`.
+
+    Raises:
+        ClusterError: Dask is missing, the scheduler cannot be reached or has no
+            workers, or the workers cannot import flexarm.
+    """
+    distributed = _distributed()
+    if scheduler is not None and workers is not None:
+        raise ClusterError("give --workers (a local cluster) or --scheduler, not both")
+    if scheduler is not None:
+        try:
+            client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT_S,
+                                        set_as_default=False)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ClusterError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") \
+                from exc
+        try:
+            try:
+                client.wait_for_workers(1, timeout=WORKER_TIMEOUT_S)
+            except TimeoutError as exc:
+                raise ClusterError(
+                    f"no worker joined the scheduler at {scheduler} within "
+                    f"{WORKER_TIMEOUT_S:.0f} s; start some with: dask worker {scheduler}"
+                ) from exc
+            threads = _check_workers(client, scheduler)
+            yield Connection(client, f"the scheduler at {scheduler}", threads, external=True)
+        finally:
+            client.close()
+        return
+    count = (os.cpu_count() or 1) if workers is None else workers
+    if count < 1:
+        raise ClusterError(f"--workers must be >= 1, got {count}")
+    try:
+        with _sigint_ignored():
+            cluster = distributed.LocalCluster(
+                n_workers=count, threads_per_worker=1, processes=True, host="127.0.0.1",
+                scheduler_port=0, dashboard_address=None, worker_dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
+    except (OSError, TimeoutError, RuntimeError) as exc:
+        raise ClusterError(f"cannot start a local Dask cluster of {count} workers: {exc}") \
+            from exc
+    try:
+        client = distributed.Client(cluster, set_as_default=False)
+        try:
+            threads = _check_workers(client, "the local cluster")
+            yield Connection(client, f"a local cluster of {count} worker processes", threads,
+                             external=False)
+        finally:
+            client.close()
+    finally:
+        cluster.close()

@@ -1,0 +1,532 @@
+"""What a sweep runs: the varied parameters, the design (grid or Monte-Carlo), the run ids.
+
+A variation names a numeric scenario key by its dotted path (``joints.stiffness``) and
+says which values it takes:
+
+``PATH=START:STOP:COUNT``
+    a grid axis: COUNT evenly spaced values, both ends included (``100:1000:10`` is
+    100, 200, ..., 1000).
+``PATH=VALUE``
+    one fixed value (an axis of one point), in either design.
+``PATH=uniform:LOW:HIGH``, ``loguniform:LOW:HIGH``, ``normal:MEAN:STD``, ``lognormal:MEDIAN:SIGMA``
+    a distribution, for the random design (``samples``): uniform on [LOW, HIGH];
+    log-uniform on [LOW, HIGH] (0 < LOW); normal; log-normal with ln x ~ N(ln MEDIAN,
+    SIGMA²).
+
+A grid sweep runs the full product of its axes with every controller; a random sweep
+draws ``samples`` points (every distribution independently, from its own stream of
+``seed`` so that the draws do not depend on the order of the variations, and a larger
+``samples`` extends the same draws) and runs each point with every controller (common
+random numbers: the controllers see the same plants).
+
+Every value is rounded to 12 significant digits before it is used, so that a run's id,
+the SHA-256 of the canonical JSON of everything that defines it, is the same on every
+machine and every re-run. A scalar replaces a per-joint list: ``joints.stiffness=300``
+sets k = 300 N·m/rad on every joint.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import math
+import zlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexarm.errors import FlexarmError, ScenarioError
+from flexarm.joints import nonlinear as _nonlinear
+from flexarm.scenario import _SCHEMA, CONTROLLER_KINDS, CONTROLLERS, JOINT_MODELS, Scenario
+
+#: The distributions of the random design, with the meaning of their two numbers.
+DISTRIBUTIONS = {
+    "uniform": ("LOW", "HIGH"),
+    "loguniform": ("LOW", "HIGH"),
+    "normal": ("MEAN", "STD"),
+    "lognormal": ("MEDIAN", "SIGMA"),
+}
+
+#: The two plants of the note's robustness test: k [N·m/rad] -> label.
+NOTE_STIFFNESS = {500.0: "note: nominal, k = 500", 200.0: "note: uncertain, k = 200"}
+
+#: Significant digits every swept value is rounded to (stable run ids).
+SIGNIFICANT_DIGITS = 12
+
+# The numeric keys each trajectory kind reads (build_trajectory ignores the others).
+_TRAJECTORY_KEYS = {"square": ("side", "duration"), "circle": ("radius", "duration", "start_angle")}
+_UNITS = {
+    "joints": {key: unit for key, (unit, _) in _nonlinear.PARAMETERS.items()},
+    "trajectory": {"side": "m", "radius": "m", "duration": "s", "start_angle": "rad"},
+    "reference": {"omega_n": "rad/s", "zeta": ""},
+    "controller": {
+        "fast_gain": "N·m·s/rad", "kp": "N·m/rad", "kd": "N·m·s/rad", "Lambda": "1/s",
+        "Kd": "N·m·s/rad", "Kv": "N·m·s/rad", "adaptation_gain": "",
+        "initial_estimate_scale": "", "stiffness": "N·m/rad", "null_damping": "N·m·s/rad",
+    },
+    "simulation": {"duration": "s", "rtol": "", "atol": "", "sample_rate": "Hz"},
+}
+_NUMERIC_KINDS = ("number", "numbers")
+_BUILTIN_PREFIX = "builtin:"
+_ID_VERSION = 1
+
+
+def rounded(value: float) -> float:
+    """``value`` rounded to :data:`SIGNIFICANT_DIGITS` significant digits."""
+    return float(f"{float(value):.{SIGNIFICANT_DIGITS}g}")
+
+
+def canonical_json(data: Any) -> str:
+    """The canonical JSON of plain data: sorted keys, no spaces, finite numbers only."""
+    return json.dumps(data, sort_keys=True, separators=(",", ":"), ensure_ascii=False,
+                      allow_nan=False)
+
+
+def _number(text: str, what: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise ScenarioError(f"{what}: {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise ScenarioError(f"{what}: {text!r} is not a finite number")
+    return value
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A grid axis: ``count`` evenly spaced values from ``start`` to ``stop``, both included.
+
+    Attributes:
+        path: the dotted scenario key (``joints.stiffness``).
+        start: first value, in the key's unit.
+        stop: last value, in the key's unit (equal to ``start`` when ``count`` is 1).
+        count: number of values, >= 1.
+    """
+
+    path: str
+    start: float
+    stop: float
+    count: int
+
+    def __post_init__(self) -> None:
+        if self.count < 1:
+            raise ScenarioError(f"--vary {self.path}: the count must be >= 1, got {self.count}")
+        if self.count == 1 and self.start != self.stop:
+            raise ScenarioError(
+                f"--vary {self.path}: a range of one value must have start = stop, got "
+                f"{self.start:g}:{self.stop:g}:1 (write {self.path}={self.start:g} for one value)"
+            )
+        if self.count > 1 and len(set(self.values)) < self.count:
+            raise ScenarioError(
+                f"--vary {self.text()}: the {self.count} values are not distinct"
+            )
+
+    @property
+    def values(self) -> tuple[float, ...]:
+        """The axis' values, rounded (:func:`rounded`)."""
+        return tuple(rounded(v) for v in np.linspace(self.start, self.stop, self.count))
+
+    def text(self) -> str:
+        """The ``--vary`` form of the axis."""
+        if self.count == 1:
+            return f"{self.path}={self.start:g}"
+        return f"{self.path}={self.start:g}:{self.stop:g}:{self.count}"
+
+
+@dataclass(frozen=True)
+class Distribution:
+    """A distribution of the random design.
+
+    Attributes:
+        path: the dotted scenario key.
+        kind: one of :data:`DISTRIBUTIONS`.
+        a: LOW, MEAN or MEDIAN, in the key's unit.
+        b: HIGH (key's unit), STD (key's unit) or SIGMA (of ln x, dimensionless).
+    """
+
+    path: str
+    kind: str
+    a: float
+    b: float
+
+    def __post_init__(self) -> None:
+        where = f"--vary {self.text()}"
+        if self.kind not in DISTRIBUTIONS:
+            raise ScenarioError(
+                f"{where}: unknown distribution {self.kind!r}; "
+                f"choose from {', '.join(DISTRIBUTIONS)}"
+            )
+        if self.kind in ("uniform", "loguniform") and not self.a < self.b:
+            raise ScenarioError(f"{where}: LOW must be < HIGH, got {self.a:g} and {self.b:g}")
+        if self.kind == "loguniform" and not self.a > 0:
+            raise ScenarioError(f"{where}: LOW must be > 0 for loguniform, got {self.a:g}")
+        if self.kind == "normal" and not self.b > 0:
+            raise ScenarioError(f"{where}: STD must be > 0, got {self.b:g}")
+        if self.kind == "lognormal" and not (self.a > 0 and self.b > 0):
+            raise ScenarioError(
+                f"{where}: MEDIAN and SIGMA must be > 0, got {self.a:g} and {self.b:g}"
+            )
+
+    def sample(self, seed: int, count: int) -> tuple[float, ...]:
+        """``count`` draws, rounded; the stream depends on ``seed`` and the path only.
+
+        Draws are prefix-stable: the first ``n`` of ``count`` > n draws are the ``n``
+        draws.
+        """
+        stream = np.random.SeedSequence([seed, zlib.crc32(self.path.encode())])
+        rng = np.random.default_rng(stream)
+        if self.kind == "uniform":
+            draws = rng.uniform(self.a, self.b, count)
+        elif self.kind == "loguniform":
+            draws = np.exp(rng.uniform(math.log(self.a), math.log(self.b), count))
+        elif self.kind == "normal":
+            draws = rng.normal(self.a, self.b, count)
+        else:
+            draws = self.a * np.exp(self.b * rng.standard_normal(count))
+        return tuple(rounded(v) for v in draws)
+
+    def text(self) -> str:
+        """The ``--vary`` form of the distribution."""
+        return f"{self.path}={self.kind}:{self.a:g}:{self.b:g}"
+
+
+Variation = Grid | Distribution
+
+
+def parse_variation(text: str) -> Variation:
+    """A variation from its ``--vary`` text (module docstring for the forms).
+
+    Raises:
+        ScenarioError: the text has none of the forms, or a bad number or count.
+    """
+    forms = ("PATH=START:STOP:COUNT, PATH=VALUE or PATH=DIST:A:B with DIST one of "
+             + ", ".join(DISTRIBUTIONS))
+    path, sep, spec = text.partition("=")
+    path, spec = path.strip(), spec.strip()
+    if not sep or not path or not spec:
+        raise ScenarioError(f"--vary {text!r}: expected {forms}")
+    parts = [p.strip() for p in spec.split(":")]
+    where = f"--vary {text}"
+    if len(parts) == 1:
+        value = _number(parts[0], where)
+        return Grid(path, value, value, 1)
+    if len(parts) == 3 and parts[0] in DISTRIBUTIONS:
+        return Distribution(path, parts[0], _number(parts[1], where), _number(parts[2], where))
+    if len(parts) == 3 and parts[0][:1].isalpha() and parts[0] not in ("inf", "nan"):
+        raise ScenarioError(
+            f"{where}: unknown distribution {parts[0]!r}; choose from {', '.join(DISTRIBUTIONS)}"
+        )
+    if len(parts) == 3:
+        start, stop = _number(parts[0], where), _number(parts[1], where)
+        try:
+            count = int(parts[2])
+        except ValueError:
+            raise ScenarioError(f"{where}: COUNT must be an integer, got {parts[2]!r}") from None
+        return Grid(path, start, stop, count)
+    raise ScenarioError(f"{where}: expected {forms}")
+
+
+def numeric_parameters(scenario: Scenario, controller: str) -> dict[str, str]:
+    """Every numeric key of ``scenario`` run with ``controller``: dotted path -> unit.
+
+    Derived from the scenario schema (:mod:`flexarm.scenario`): the keys of the
+    scenario's joint model, those its trajectory kind reads, the reference model's, the
+    controller kind's and the simulation's, whose values are a number or per-joint
+    numbers. ``arm.<link>.mass`` is not among them (it would need URDF editing).
+    """
+    joints = scenario.section("joints").get("model", "linear")
+    trajectory = scenario.section("trajectory").get("kind", "square")
+    sections: dict[str, dict[str, tuple[str, str]]] = {
+        name: dict(keys) for name, keys in _SCHEMA.items() if name
+    }
+    sections["joints"].update(JOINT_MODELS[joints][1])
+    sections["controller"].update(CONTROLLER_KINDS[controller][1])
+    if trajectory in _TRAJECTORY_KEYS:
+        sections["trajectory"] = {k: v for k, v in sections["trajectory"].items()
+                                  if k in _TRAJECTORY_KEYS[trajectory]}
+    return {
+        f"{section}.{key}": _UNITS.get(section, {}).get(key, "")
+        for section, keys in sections.items()
+        for key, (kind, _) in keys.items()
+        if kind in _NUMERIC_KINDS
+    }
+
+
+def _describe(scenario: Scenario) -> str:
+    joints = scenario.section("joints").get("model", "linear")
+    trajectory = scenario.section("trajectory").get("kind", "square")
+    return f"scenario {scenario.name!r} ({joints} joints, {trajectory} trajectory)"
+
+
+def check_path(path: str, scenario: Scenario, controllers: Sequence[str]) -> str:
+    """Check that ``path`` is a numeric parameter for every controller; return its unit.
+
+    Raises:
+        ScenarioError: naming the valid paths, or why this one does not apply.
+    """
+    per_controller = {c: numeric_parameters(scenario, c) for c in controllers}
+    valid = [c for c in controllers if path in per_controller[c]]
+    if len(valid) == len(controllers):
+        return per_controller[controllers[0]][path]
+    if valid:
+        others = [c for c in controllers if c not in valid]
+        raise ScenarioError(
+            f"--vary {path}: a parameter of the {', '.join(valid)} controller, not of "
+            f"{', '.join(others)}; sweep it with --controllers {','.join(valid)}"
+        )
+    section, _, key = path.partition(".")
+    if section == "joints":
+        models = [m for m, (_, keys) in JOINT_MODELS.items() if key in keys]
+        if models:
+            raise ScenarioError(
+                f"--vary {path}: a parameter of the {' or '.join(models)} joint model, but "
+                f"{_describe(scenario)} has {scenario.section('joints').get('model', 'linear')}"
+                f" joints (use --scenario nonlinear, or a file with joints.model = "
+                f"\"{models[0]}\"); valid paths: {', '.join(per_controller[controllers[0]])}"
+            )
+    if section == "controller":
+        kinds = [k for k, (_, keys) in CONTROLLER_KINDS.items() if key in keys]
+        if kinds:
+            raise ScenarioError(
+                f"--vary {path}: a parameter of the {' or '.join(kinds)} controller, not of "
+                f"{', '.join(controllers)}; sweep it with --controllers {','.join(kinds)}"
+            )
+    common = [p for p in per_controller[controllers[0]] if not p.startswith("controller.")]
+    own = "; ".join(
+        f"{', '.join(p for p in per_controller[c] if p.startswith('controller.'))} ({c})"
+        for c in controllers if any(p.startswith("controller.") for p in per_controller[c])
+    )
+    hint = ""
+    if section == "arm":
+        hint = " (arm parameters such as arm.<link>.mass need URDF editing, not available yet)"
+    raise ScenarioError(
+        f"--vary {path}: not a numeric parameter of {_describe(scenario)}{hint}; valid paths: "
+        f"{', '.join(common)}" + (f"; controller gains: {own}" if own else "")
+    )
+
+
+def source_label(scenario: Scenario) -> str:
+    """``builtin:NAME`` for a built-in scenario, else the absolute path of its file."""
+    if scenario.source is None:
+        return ""
+    builtin = Path(str(resources.files("flexarm") / "scenarios")).resolve()
+    source = scenario.source.resolve()
+    if source.parent == builtin:
+        return f"{_BUILTIN_PREFIX}{source.stem}"
+    return str(source)
+
+
+def source_path(label: str) -> Path | None:
+    """The scenario file of a :func:`source_label`, in this Python's flexarm."""
+    if not label:
+        return None
+    if label.startswith(_BUILTIN_PREFIX):
+        name = label[len(_BUILTIN_PREFIX):]
+        return Path(str(resources.files("flexarm") / "scenarios" / f"{name}.toml"))
+    return Path(label)
+
+
+def _plain(data: Mapping[str, Any]) -> dict[str, Any]:
+    """A deep copy of scenario data as plain JSON types (dicts, lists, str, numbers)."""
+    return json.loads(canonical_json(data))
+
+
+@dataclass(frozen=True)
+class Run:
+    """One simulation of a sweep, as plain data (what a worker receives).
+
+    Attributes:
+        id: the run id, hex SHA-256 (first 32 digits) of the canonical JSON of ``source``,
+            ``scenario``, ``controller`` and ``parameters``.
+        seq: position in the design (grid order or sample index, then controller).
+        controller: the controller kind.
+        parameters: the varied values, as (dotted path, value) pairs in variation order.
+        scenario: the run's whole scenario mapping (the base scenario with the
+            controller and the values applied); it may be invalid (a value the
+            scenario's validation rejects), which makes the run fail.
+        source: :func:`source_label` of the base scenario (resolves relative paths).
+        sample: the sample index in the random design, or None.
+    """
+
+    id: str
+    seq: int
+    controller: str
+    parameters: tuple[tuple[str, float], ...]
+    scenario: Mapping[str, Any] = field(repr=False)
+    source: str
+    sample: int | None = None
+
+    @property
+    def values(self) -> dict[str, float]:
+        """The varied values by dotted path."""
+        return dict(self.parameters)
+
+
+def run_id(source: str, scenario: Mapping[str, Any], controller: str,
+           parameters: Mapping[str, float]) -> str:
+    """The stable id of a run (see :class:`Run`)."""
+    text = canonical_json({"v": _ID_VERSION, "source": source, "scenario": scenario,
+                           "controller": controller, "parameters": dict(parameters)})
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:32]
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A whole sweep: base scenario, controllers, variations and design.
+
+    Attributes:
+        scenario: the base scenario.
+        controllers: the controller kinds, each run at every point.
+        variations: the varied parameters, distinct paths.
+        samples: number of random points (random design), or None (grid design).
+        seed: seed of the random design (recorded; ignored by a grid).
+        duration: simulated time [s] of every run (sets ``simulation.duration``), or
+            None (the scenario's).
+
+    Raises:
+        ScenarioError: unknown controller or path, repeated path, a distribution in a
+            grid, a range in a random design, bad counts; a base scenario that does
+            not build. These are pre-flight errors: nothing runs.
+    """
+
+    scenario: Scenario
+    controllers: tuple[str, ...]
+    variations: tuple[Variation, ...] = ()
+    samples: int | None = None
+    seed: int = 0
+    duration: float | None = None
+
+    def __post_init__(self) -> None:
+        if not self.controllers:
+            raise ScenarioError("--controllers: give at least one controller")
+        for c in self.controllers:
+            if c not in CONTROLLERS:
+                raise ScenarioError(
+                    f"--controllers: unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}"
+                )
+        if len(set(self.controllers)) != len(self.controllers):
+            raise ScenarioError(
+                f"--controllers: repeated controller in {','.join(self.controllers)}"
+            )
+        if self.duration is not None and not (math.isfinite(self.duration) and self.duration > 0):
+            raise ScenarioError(f"--duration must be > 0 s, got {self.duration}")
+        if self.samples is not None and self.samples < 1:
+            raise ScenarioError(f"--samples must be >= 1, got {self.samples}")
+        paths = [v.path for v in self.variations]
+        for path in paths:
+            if paths.count(path) > 1:
+                raise ScenarioError(f"--vary {path}: given more than once")
+            check_path(path, self.scenario, self.controllers)
+        for v in self.variations:
+            if self.samples is None and isinstance(v, Distribution):
+                raise ScenarioError(
+                    f"--vary {v.text()}: a distribution needs the random design (--samples N)"
+                )
+            if self.samples is not None and isinstance(v, Grid) and v.count > 1:
+                raise ScenarioError(
+                    f"--vary {v.text()}: a range is a grid axis; with --samples give a "
+                    f"distribution such as {v.path}=uniform:{v.start:g}:{v.stop:g}"
+                )
+        if self.samples is not None and not any(
+            isinstance(v, Distribution) for v in self.variations
+        ):
+            raise ScenarioError(
+                "--samples needs at least one distribution, e.g. "
+                "--vary joints.stiffness=uniform:100:1000"
+            )
+        for c in self.controllers:
+            base = self._base(c)
+            try:
+                base.build_plant()
+                base.build_trajectory()
+                base.build_reference()
+                base.build_controller()
+            except FlexarmError as exc:
+                raise ScenarioError(f"the base scenario does not build with {c}: {exc}") from exc
+
+    @property
+    def design(self) -> str:
+        """``"grid"`` or ``"random"``."""
+        return "grid" if self.samples is None else "random"
+
+    @property
+    def size(self) -> int:
+        """Number of runs: product of the axis counts (or samples) × controllers."""
+        if self.samples is not None:
+            points = self.samples
+        else:
+            points = math.prod(v.count for v in self.variations if isinstance(v, Grid))
+        return points * len(self.controllers)
+
+    def _base(self, controller: str) -> Scenario:
+        scenario = self.scenario.with_controller(controller)
+        if self.duration is not None:
+            scenario = scenario.with_values("simulation", duration=float(self.duration))
+        return scenario
+
+    def points(self) -> list[tuple[tuple[str, float], ...]]:
+        """The design's points, each as (path, value) pairs in variation order."""
+        paths = [v.path for v in self.variations]
+        if self.samples is None:
+            axes = [v.values for v in self.variations if isinstance(v, Grid)]
+            return [tuple(zip(paths, combo, strict=True)) for combo in itertools.product(*axes)]
+        columns = [
+            v.sample(self.seed, self.samples) if isinstance(v, Distribution)
+            else (v.values[0],) * self.samples
+            for v in self.variations
+        ]
+        if not columns:
+            return [()] * self.samples
+        return [tuple(zip(paths, row, strict=True)) for row in zip(*columns, strict=True)]
+
+    def runs(self) -> list[Run]:
+        """Every run of the sweep, in design order (points, then controllers)."""
+        source = source_label(self.scenario)
+        bases = {c: _plain(self._base(c).data) for c in self.controllers}
+        runs = []
+        for index, point in enumerate(self.points()):
+            for c in self.controllers:
+                data = copy.deepcopy(bases[c])
+                for path, value in point:
+                    section, key = path.split(".", 1)
+                    data.setdefault(section, {})[key] = value
+                runs.append(Run(
+                    id=run_id(source, data, c, dict(point)),
+                    seq=len(runs),
+                    controller=c,
+                    parameters=point,
+                    scenario=data,
+                    source=source,
+                    sample=index if self.samples is not None else None,
+                ))
+        if len({r.id for r in runs}) < len(runs):
+            raise ScenarioError("the design has repeated points; make the values distinct")
+        return runs
+
+    def definition(self) -> dict[str, Any]:
+        """The sweep as plain data: what the results store records and compares."""
+        return {
+            "scenario": self.scenario.name,
+            "source": source_label(self.scenario),
+            "base": _plain(self.scenario.data),
+            "controllers": list(self.controllers),
+            "variations": [_variation_data(v) for v in self.variations],
+            "design": self.design,
+            "samples": self.samples,
+            "seed": self.seed if self.samples is not None else None,
+            "duration": self.duration,
+            "units": {v.path: check_path(v.path, self.scenario, self.controllers)
+                      for v in self.variations},
+        }
+
+
+def _variation_data(v: Variation) -> dict[str, Any]:
+    if isinstance(v, Grid):
+        return {"path": v.path, "grid": [v.start, v.stop, v.count], "text": v.text()}
+    return {"path": v.path, "distribution": [v.kind, v.a, v.b], "text": v.text()}

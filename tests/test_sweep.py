@@ -1,0 +1,430 @@
+"""Sweeps: design, run ids, the results store, Dask execution (local and remote), resume, report."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("distributed")
+
+from flexarm.cli import main  # noqa: E402
+from flexarm.errors import ExportError, ScenarioError  # noqa: E402
+from flexarm.scenario import load_scenario  # noqa: E402
+from flexarm.sweep import (  # noqa: E402
+    ClusterError,
+    Distribution,
+    Grid,
+    ResultStore,
+    RunRecord,
+    SweepSpec,
+    check_path,
+    numeric_parameters,
+    parse_variation,
+    run_sweep,
+    timeseries_path,
+)
+from flexarm.sweep.runner import _folder_lock  # noqa: E402
+from flexarm.sweep.worker import execute_run  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+CLI = "import sys; from flexarm.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+def _env() -> dict[str, str]:
+    """The environment of subprocesses: this checkout importable."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
+    return env
+
+
+def _rows(folder: Path) -> list[tuple]:
+    with sqlite3.connect(folder / "results.sqlite", timeout=30) as db:
+        query = "SELECT id, status, attempts, finished_at FROM runs ORDER BY seq"
+        return db.execute(query).fetchall()
+
+
+def _spec(*vary: str, controllers=("fuzzy",), scenario="nominal", **kw) -> SweepSpec:
+    return SweepSpec(load_scenario(scenario), tuple(controllers),
+                     tuple(parse_variation(v) for v in vary), **kw)
+
+
+# --- design -------------------------------------------------------------------------------
+
+
+def test_range_has_count_values_both_ends_included():
+    grid = parse_variation("joints.stiffness=100:1000:10")
+    assert grid == Grid("joints.stiffness", 100.0, 1000.0, 10)
+    assert grid.values == (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0, 900.0, 1000.0)
+    # 12 significant digits: 0.1 steps are exact decimals, not 0.30000000000000004
+    assert parse_variation("reference.zeta=0.1:0.5:5").values == (0.1, 0.2, 0.3, 0.4, 0.5)
+    assert parse_variation("controller.fast_gain=40").values == (40.0,)
+    assert parse_variation("joints.stiffness=normal:500:50") == Distribution(
+        "joints.stiffness", "normal", 500.0, 50.0)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("joints.stiffness", "expected PATH=START:STOP:COUNT"),
+    ("joints.stiffness=100:1000", "expected PATH=START:STOP:COUNT"),
+    ("joints.stiffness=100:1000:0", "count must be >= 1"),
+    ("joints.stiffness=100:1000:2.5", "COUNT must be an integer"),
+    ("joints.stiffness=1e:1000:3", "'1e' is not a number"),
+    ("joints.stiffness=gauss:1:2", "unknown distribution 'gauss'"),
+    ("joints.stiffness=uniform:5:1", "LOW must be < HIGH"),
+    ("joints.stiffness=normal:500:0", "STD must be > 0"),
+    ("joints.stiffness=loguniform:0:10", "LOW must be > 0"),
+    ("joints.stiffness=nan", "not a finite number"),
+])
+def test_bad_vary_specs_are_errors(text, message):
+    with pytest.raises(ScenarioError, match=message):
+        parse_variation(text)
+
+
+def test_grid_size_is_product_of_counts_times_controllers():
+    spec = _spec("joints.stiffness=100:1000:4", "reference.omega_n=5:15:3",
+                 controllers=("fuzzy", "pd"))
+    runs = spec.runs()
+    assert spec.size == len(runs) == 4 * 3 * 2
+    assert len({r.id for r in runs}) == len(runs)
+    points = {(r.controller, r.values["joints.stiffness"], r.values["reference.omega_n"])
+              for r in runs}
+    assert points == {(c, k, w) for c in ("fuzzy", "pd") for k in (100.0, 400.0, 700.0, 1000.0)
+                      for w in (5.0, 10.0, 15.0)}
+    run = next(r for r in runs if r.controller == "pd")
+    assert run.scenario["controller"] == {"kind": "pd"}  # the note's PD gains
+    assert run.scenario["joints"]["stiffness"] == run.values["joints.stiffness"]
+
+
+def test_run_ids_are_stable_and_depend_on_what_runs():
+    a = _spec("joints.stiffness=100:1000:10", controllers=("fuzzy", "pd"), duration=20.0).runs()
+    b = _spec("joints.stiffness=100:1000:10", controllers=("fuzzy", "pd"), duration=20.0).runs()
+    assert [r.id for r in a] == [r.id for r in b]
+    other = _spec("joints.stiffness=100:1000:10", controllers=("fuzzy", "pd"), duration=30.0)
+    assert not {r.id for r in a} & {r.id for r in other.runs()}
+    # the same point in a coarser grid is the same run
+    coarse = _spec("joints.stiffness=100:1000:4", controllers=("fuzzy",), duration=20.0).runs()
+    assert {r.id for r in coarse} <= {r.id for r in a}
+
+
+def test_random_design_is_reproducible_from_the_seed():
+    vary = ("joints.stiffness=uniform:100:1000", "reference.omega_n=lognormal:10:0.2",
+            "reference.zeta=0.9")
+    one = _spec(*vary, samples=50, seed=7, controllers=("fuzzy", "spong"))
+    again = _spec(*vary, samples=50, seed=7, controllers=("fuzzy", "spong"))
+    assert one.size == 100
+    assert [r.id for r in one.runs()] == [r.id for r in again.runs()]
+    assert one.points() != _spec(*vary, samples=50, seed=8).points()
+    # a draw depends on the seed and its path only: order of --vary and a larger N keep it
+    swapped = _spec(*reversed(vary), samples=80, seed=7)
+    assert [dict(p) for p in swapped.points()[:50]] == [dict(p) for p in one.points()]
+    k = [p[0][1] for p in one.points()]
+    assert all(100 <= v <= 1000 for v in k) and len(set(k)) == 50
+    # common random numbers: every controller sees the same plant at a sample
+    runs = one.runs()
+    assert all(runs[2 * i].values == runs[2 * i + 1].values for i in range(50))
+
+
+def test_design_mixups_are_preflight_errors():
+    with pytest.raises(ScenarioError, match="a distribution needs the random design"):
+        _spec("joints.stiffness=normal:500:50")
+    with pytest.raises(ScenarioError, match="uniform:100:1000"):
+        _spec("joints.stiffness=100:1000:3", samples=10)
+    with pytest.raises(ScenarioError, match="given more than once"):
+        _spec("joints.stiffness=1:2:2", "joints.stiffness=3")
+    with pytest.raises(ScenarioError, match="unknown controller 'lqr'"):
+        _spec(controllers=("lqr",))
+    with pytest.raises(ScenarioError, match="--samples needs at least one distribution"):
+        _spec("joints.stiffness=300", samples=5)
+    with pytest.raises(ScenarioError, match="the 3 values are not distinct"):
+        _spec("joints.stiffness=300:300:3")
+
+
+def test_wrong_path_lists_the_valid_ones():
+    with pytest.raises(ScenarioError) as info:
+        _spec("joints.stifness=100:1000:3", controllers=("fuzzy", "pd"))
+    message = str(info.value)
+    for valid in ("joints.stiffness", "joints.motor_inertia", "trajectory.side",
+                  "reference.omega_n", "simulation.duration"):
+        assert valid in message
+    fuzzy_gains, pd_gains = message.split("controller gains: ")[1].split("; ")
+    assert "controller.fast_gain" in fuzzy_gains and fuzzy_gains.endswith("(fuzzy)")
+    assert "controller.kp, controller.kd" in pd_gains and pd_gains.endswith("(pd)")
+    assert "trajectory.radius" not in message  # a square does not read it
+    assert "joints.model" not in message  # not a number
+    with pytest.raises(ScenarioError, match="nonlinear joint model.*--scenario nonlinear"):
+        _spec("joints.coulomb_friction=0:1:3")
+    with pytest.raises(ScenarioError, match="of the pd controller.*--controllers pd"):
+        _spec("controller.kp=1000:3000:3", controllers=("fuzzy", "spong"))
+    with pytest.raises(ScenarioError, match="of the pd controller, not of fuzzy"):
+        _spec("controller.kp=1000:3000:3", controllers=("pd", "fuzzy"))
+    with pytest.raises(ScenarioError, match="need URDF editing"):
+        _spec("arm.link1.mass=1:2:2")
+    assert check_path("joints.coulomb_friction", load_scenario("nonlinear"), ["fuzzy"]) == "N·m"
+    assert numeric_parameters(load_scenario("nominal"), "pd")["controller.kp"] == "N·m/rad"
+
+
+def test_preflight_error_from_the_cli_creates_nothing(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert main(["sweep", "--vary", "joints.stifness=1:2:2", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --vary joints.stifness: not a numeric parameter")
+    assert "Traceback" not in err and not out.exists()
+    assert main(["sweep", "--seed", "3", "--out", str(out)]) == 2
+    assert "--seed needs --samples" in capsys.readouterr().err
+
+
+# --- the worker task and the store ----------------------------------------------------------
+
+
+def test_worker_records_unexpected_exceptions_without_raising():
+    outcome = execute_run({"id": "x", "source": "builtin:nominal"})  # no scenario: KeyError
+    assert outcome["status"] == "failed" and outcome["error"].startswith("KeyError")
+    assert "Traceback" in outcome["traceback"] and outcome["elapsed_s"] >= 0
+
+
+def test_store_never_replaces_a_done_run_and_counts_attempts(tmp_path):
+    def record(status, **kw):
+        return RunRecord(id="r1", seq=0, controller="fuzzy", parameters={"a": 1.0},
+                         status=status, metrics={"overshoot_m": 0.1} if status == "done" else None,
+                         error=None if status == "done" else "SimulationError: boom", **kw)
+
+    with ResultStore(tmp_path) as store:
+        store.bind({"x": 1})
+        store.record(record("failed"))
+        store.record(record("failed"))
+        assert store.records()[0].attempts == 2
+        store.record(record("done"))
+        store.record(record("failed"))  # e.g. a duplicate task: the done row stays
+        (row,) = store.records()
+        assert (row.status, row.attempts, row.metrics) == ("done", 3, {"overshoot_m": 0.1})
+        with pytest.raises(ExportError, match="holds another sweep .*differs in x"):
+            store.bind({"x": 2})
+    with pytest.raises(ExportError, match="status must be one of"):
+        record("running")
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "results.sqlite").write_text("not a database")
+    with pytest.raises(ExportError, match="is not a flexarm results store"):
+        ResultStore(tmp_path / "bad")
+    with pytest.raises(ExportError, match="no sweep results"):
+        ResultStore(tmp_path / "empty", create=False)
+
+
+def test_one_sweep_at_a_time_per_folder(tmp_path):
+    with _folder_lock(tmp_path), pytest.raises(ExportError, match="in use by another sweep"):
+        run_sweep(_spec(duration=1.0), tmp_path, workers=1)
+
+
+def test_missing_dask_says_which_extra(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    with pytest.raises(ClusterError, match=r"flexarm\[sweep\]"):
+        run_sweep(_spec(duration=1.0), tmp_path, workers=1)
+
+
+# --- on a local cluster ---------------------------------------------------------------------
+
+
+def test_local_sweep_records_failures_resumes_and_reports(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    # k <= 0 is rejected by the scenario's validation, K_v = 0 diverges: both are failed runs
+    argv = ["sweep", "--controllers", "fuzzy", "--vary", "joints.stiffness=-250:500:4",
+            "--vary", "controller.fast_gain=0:35:2", "--duration", "3", "--workers", "2",
+            "--keep-timeseries", "--out", str(out)]
+    assert main(argv) == 0
+    assert "8 runs: 8 run now (2 done, 6 failed), 0 already done" in capsys.readouterr().out
+    with ResultStore(out) as store:
+        records = store.records()
+    assert len(records) == 8 and [r.seq for r in records] == list(range(8))
+    for r in records:
+        k, kv = r.parameters["joints.stiffness"], r.parameters["controller.fast_gain"]
+        if k <= 0:
+            assert r.status == "failed"
+            assert r.error.startswith("ScenarioError") and "joints.stiffness must be > 0" in r.error
+        elif kv == 0:
+            assert r.status == "failed" and r.error.startswith("SimulationError: the run diverged")
+        else:
+            assert r.status == "done" and r.metrics["rms_path_error_m"] > 0
+            assert r.error is None and "tcp://127.0.0.1:" in r.worker
+        series = timeseries_path(out, r.id)
+        assert series.is_file() == (r.status == "done")
+    header = timeseries_path(out, records[-1].id).read_text().splitlines()[0].split(",")
+    assert header[:3] == ["t", "q1", "q2"] and "Kp1" in header
+    before = _rows(out)
+
+    assert main(argv) == 0  # resume: nothing to do, failed runs kept
+    assert "0 run now (0 done, 0 failed), 2 already done, 6 failed kept" in capsys.readouterr().out
+    assert _rows(out) == before
+
+    assert main([*argv, "--retry-failed"]) == 0
+    after = {row[0]: row for row in _rows(out)}
+    for run_id, status, _, finished in before:
+        assert after[run_id][1] == status  # deterministic failures fail again
+        assert after[run_id][2] == (2 if status == "failed" else 1)
+        assert (after[run_id][3] == finished) == (status == "done")
+
+    capsys.readouterr()
+    assert main(["sweep-report", str(out)]) == 0
+    report = out / "report"
+    for name in ("sweep_overshoot_m.png", "sweep_rms_path_error_m.png"):
+        assert (report / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    summary = (report / "summary.md").read_text()
+    assert "| joints.stiffness | controller.fast_gain | fuzzy |" in summary
+    assert "## Failed runs" in summary and "SimulationError: the run diverged" in summary
+    lines = (report / "summary.csv").read_text().splitlines()
+    assert len(lines) == 1 + 8 and lines[0].startswith("id,seq,controller,joints.stiffness,")
+    assert main(["sweep-report", str(out), "--metric", "nope"]) == 2
+    assert "unknown metric 'nope'; available:" in capsys.readouterr().err
+
+
+def test_other_sweep_in_the_same_folder_is_refused(tmp_path, capsys):
+    out = tmp_path / "s"
+    assert main(["sweep", "--duration", "1", "--workers", "1", "--out", str(out)]) == 0
+    assert main(["sweep", "--duration", "2", "--workers", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "holds another sweep (differs in duration: 1.0 there, 2.0 now)" in err
+
+
+# --- on a cluster started by hand, on loopback ------------------------------------------------
+
+
+def _dask(command: str) -> list[str]:
+    script = Path(sys.executable).parent / "dask"
+    if script.is_file():
+        return [str(script), command]
+    return [sys.executable, "-m", f"distributed.cli.dask_{command}"]
+
+
+@pytest.fixture
+def loopback_cluster(tmp_path):
+    """``dask scheduler`` and ``dask worker`` (2 processes) on 127.0.0.1, killed afterwards."""
+    info = tmp_path / "scheduler.json"
+    procs = []
+    try:
+        procs.append(subprocess.Popen(
+            [*_dask("scheduler"), "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+             "--scheduler-file", str(info)],
+            env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        deadline = time.monotonic() + 60
+        while not info.is_file() or not info.read_text().strip():
+            assert procs[0].poll() is None, "the scheduler exited"
+            assert time.monotonic() < deadline, "the scheduler did not start"
+            time.sleep(0.1)
+        address = json.loads(info.read_text())["address"]
+        procs.append(subprocess.Popen(
+            [*_dask("worker"), address, "--nworkers", "2", "--nthreads", "1", "--no-dashboard",
+             "--host", "127.0.0.1"],
+            env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        yield address
+    finally:
+        # dask worker's nanny waits 8 s for a worker process that is slow to close (seen
+        # now and then); the test does not need a graceful shutdown: after 3 s, kill
+        # the nannies and their worker processes
+        workers = {c for p in procs for c in _children(p.pid)}
+        for p in reversed(procs):
+            p.terminate()
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=3)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        for pid in workers:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+
+
+def test_sweep_on_an_existing_scheduler(tmp_path, loopback_cluster, capsys):
+    out = tmp_path / "remote"
+    assert main(["sweep", "--controllers", "fuzzy,pd,spong", "--vary",
+                 "joints.stiffness=200:500:2", "--duration", "16", "--scheduler",
+                 loopback_cluster, "--out", str(out)]) == 0
+    assert "6 runs: 6 run now (6 done, 0 failed)" in capsys.readouterr().out
+    with ResultStore(out) as store:
+        records = store.records()
+    assert [r.status for r in records] == ["done"] * 6
+    # they ran in the two worker processes started above, not in this one
+    pids = {r.worker.split()[2] for r in records}
+    assert 1 <= len(pids) <= 2 and str(os.getpid()) not in pids
+    assert all(len(r.metrics["overshoot_per_corner_m"]) == 1 for r in records)  # corner at 15 s
+    # the scheduler is left running: a second client can still use it
+    assert main(["sweep", "--controllers", "fuzzy", "--duration", "1", "--scheduler",
+                 loopback_cluster, "--out", str(tmp_path / "again")]) == 0
+    assert main(["sweep-report", str(out)]) == 0
+    assert (out / "report" / "sweep_overshoot_m.png").is_file()
+
+
+def test_unreachable_scheduler_is_an_error(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr("flexarm.sweep.cluster.CONNECT_TIMEOUT_S", 1.0)
+    assert main(["sweep", "--duration", "1", "--scheduler", "tcp://127.0.0.1:9",
+                 "--out", str(tmp_path / "x")]) == 1  # a runtime failure (ClusterError)
+    assert "cannot connect to the Dask scheduler at tcp://127.0.0.1:9" in capsys.readouterr().err
+
+
+# --- kill -9 in the middle, then resume ---------------------------------------------------------
+
+
+def _children(pid: int) -> set[int]:
+    found = set()
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        text = (task / "children").read_text() if (task / "children").exists() else ""
+        found |= {int(c) for c in text.split()}
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return Path(f"/proc/{pid}").exists() and "zombie" not in (
+        Path(f"/proc/{pid}/status").read_text().lower())
+
+
+def test_kill_9_mid_sweep_loses_nothing_and_resume_completes(tmp_path):
+    out = tmp_path / "killed"
+    argv = ["sweep", "--controllers", "fuzzy,pd", "--vary", "joints.stiffness=100:1000:25",
+            "--duration", "4", "--workers", "2", "--out", str(out)]
+    proc = subprocess.Popen([sys.executable, "-c", CLI, *argv], env=_env(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    children: set[int] = set()
+    try:
+        deadline = time.monotonic() + 60
+        done = 0
+        while done < 1:
+            assert proc.poll() is None, "the sweep ended before it could be killed"
+            assert time.monotonic() < deadline, "no run finished within 60 s"
+            children |= _children(proc.pid)
+            if (out / "results.sqlite").is_file():
+                try:
+                    with sqlite3.connect(out / "results.sqlite", timeout=5) as db:
+                        done = db.execute(
+                            "SELECT count(*) FROM runs WHERE status = 'done'").fetchone()[0]
+                except sqlite3.OperationalError:  # the table is not created yet
+                    pass
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait()
+    partial = _rows(out)
+    assert 1 <= len(partial) < 50, "the kill must land mid-sweep"
+    # the local cluster's worker processes do not outlive the client
+    deadline = time.monotonic() + 20
+    while any(_alive(c) for c in children) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not any(_alive(c) for c in children)
+
+    assert main(argv) == 0
+    rows = _rows(out)
+    ids = [r.id for r in _spec("joints.stiffness=100:1000:25", controllers=("fuzzy", "pd"),
+                               duration=4.0).runs()]
+    assert [r[0] for r in rows] == ids  # every run exactly once, in design order
+    assert all(status == "done" and attempts == 1 for _, status, attempts, _ in rows)
+    assert set(partial) <= set(rows)  # the runs stored before the kill were kept as they were
