@@ -9,7 +9,7 @@ library works without it and without a display. Every figure is written atomical
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -122,18 +122,20 @@ def plot_paths(
 
 def plot_gains(result: SimulationResult, path: Path, title: str) -> None:
     """One gain-history figure (the note's Figs. 8, 11, 14)."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7.0, 4.2), constrained_layout=True)
-    draw_gains(ax, result)
-    ax.set_title(title)
-    _save(fig, path)
+    _one_panel(draw_gains, result, path, title)
 
 
 def plot_torques(result: SimulationResult, path: Path, title: str) -> None:
     """One torque figure (the note's Figs. 9, 12, 15)."""
+    _one_panel(draw_torques, result, path, title)
+
+
+def _one_panel(
+    draw: Callable[[Any, SimulationResult], None], result: SimulationResult, path: Path, title: str
+) -> None:
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7.0, 4.2), constrained_layout=True)
-    draw_torques(ax, result)
+    draw(ax, result)
     ax.set_title(title)
     _save(fig, path)
 
