@@ -109,6 +109,10 @@ def timeseries_columns(result: SimulationResult) -> dict[str, np.ndarray]:
 def write_timeseries(result: SimulationResult, path: Path) -> None:
     """Write :func:`timeseries_columns` as CSV with a header row, atomically."""
     cols = timeseries_columns(result)
-    table = np.column_stack(list(cols.values()))
+    write_columns(list(cols), np.column_stack(list(cols.values())), path)
+
+
+def write_columns(names: list[str], table: np.ndarray, path: Path) -> None:
+    """The CSV format of every time series: a header row, then rows of ``%.10g``."""
     with atomic_path(path) as tmp:
-        np.savetxt(tmp, table, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
+        np.savetxt(tmp, table, delimiter=",", header=",".join(names), comments="", fmt="%.10g")

@@ -21,10 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from flexarm.errors import ExportError
-from flexarm.results import atomic_path
+from flexarm.results import write_columns
 from flexarm.sweep.cluster import ClusterError, Connection, open_cluster
 from flexarm.sweep.spec import Run, SweepSpec
 from flexarm.sweep.store import ResultStore, RunRecord
@@ -106,13 +104,6 @@ def _remove_stale_temporaries(folder: Path) -> None:
 def timeseries_path(folder: Path, run_id: str) -> Path:
     """Where a run's time series is kept: ``folder/timeseries/<id>.csv``."""
     return Path(folder) / TIMESERIES_FOLDER / f"{run_id}.csv"
-
-
-def _write_timeseries(path: Path, columns: list[str], table: np.ndarray) -> None:
-    """The CSV of :func:`flexarm.results.write_timeseries`, from the worker's columns."""
-    with atomic_path(path) as tmp:
-        np.savetxt(tmp, table, delimiter=",", header=",".join(columns), comments="",
-                   fmt="%.10g")
 
 
 def _record(run: Run, outcome: dict[str, Any]) -> RunRecord:
@@ -248,8 +239,9 @@ def _execute(
                     outcome = _lost(run, future)
                 series = outcome.get("timeseries")
                 if series is not None:
-                    _write_timeseries(timeseries_path(out, run.id), series["columns"],
-                                      series["table"])
+                    write_columns(
+                        series["columns"], series["table"], timeseries_path(out, run.id)
+                    )
                 store.record(_record(run, outcome))
                 future.release()
                 if outcome["status"] == "done":
