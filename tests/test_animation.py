@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from html_urls import urls_in
 
 try:  # meshcat's msgpack, to decode the embedded scene
     import umsgpack
@@ -171,7 +172,7 @@ def test_html_makes_no_request_of_any_kind(nominal_html):
     # Every URL-like string in the file: the XHTML namespace (an identifier for
     # createElementNS, never fetched) and meshcat's default websocket address inside
     # Viewer.connect(), which the page never calls (a live viewer's index.html does).
-    urls = set(re.findall(r"[a-zA-Z][a-zA-Z0-9+.-]*://[^\s\"'`)]*", page))
+    urls = urls_in(page)
     assert urls == {"http://www.w3.org/1999/xhtml", "ws://${location.host}"}
     assert ".connect(" not in page.split("var viewer = new MeshCat.Viewer", 1)[1]
     assert "fetch(" not in page.split("var viewer = new MeshCat.Viewer", 1)[1]

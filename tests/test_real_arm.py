@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import re
-
 import numpy as np
+from html_urls import urls_in
 
 import flexarm
 from flexarm.animation import write_html
@@ -25,12 +24,7 @@ def test_ur5_in_gravity_under_the_fuzzy_controller_as_html(tmp_path):
     info = write_html(result, arm, tmp_path / "ur5.html", fps=15)
     assert not info.fallback_geometry  # the UR5's own meshes, embedded
     page = (tmp_path / "ur5.html").read_text(encoding="utf-8")
-    # every URL-like string (found from each "://": a findall over 10 MB of base64 meshes
-    # would backtrack quadratically): only the XHTML namespace and meshcat's unused socket
-    urls = set()
-    for hit in re.finditer("://", page):
-        start = re.search(r"[a-zA-Z][a-zA-Z0-9+.-]*$", page[max(0, hit.start() - 16) : hit.start()])
-        end = re.match(r"[^\s\"'`)]*", page[hit.end() : hit.end() + 200])
-        urls.add((start.group(0) if start else "") + "://" + end.group(0))
+    # every URL-like string: only the XHTML namespace and meshcat's unused socket address
+    urls = urls_in(page)
     assert urls == {"http://www.w3.org/1999/xhtml", "ws://${location.host}"}
     assert info.size_bytes < 20e6
