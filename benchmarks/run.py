@@ -45,7 +45,7 @@ from flexarm import (
 )
 from flexarm.fuzzy import engine
 from flexarm.metrics import evaluate
-from flexarm.reproduce import CONTROLLERS, PLANTS, run_scenario
+from flexarm.reproduce import CONTROLLERS, PLANTS
 from flexarm.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -154,7 +154,7 @@ def bench_reproduce_runs(quick: bool) -> dict[str, Any]:
             if quick:
                 scenario = scenario.with_values("simulation", duration=15.0)
             start = time.perf_counter()
-            result, metrics = run_scenario(scenario)
+            result, metrics = scenario.run()
             wall = time.perf_counter() - start
             rows.append({
                 "run": f"{controller}/{plant}",

@@ -171,10 +171,8 @@ def _write_animation(
 
 
 def _animate(args: argparse.Namespace) -> None:
-    from flexarm.reproduce import run_scenario
-
     scenario = _scenario(args)
-    result, _ = run_scenario(scenario)
+    result, _ = scenario.run()
     _write_animation(
         args, scenario, result, args.out, f"{result.controller} controller, {scenario.name} plant"
     )
@@ -182,13 +180,12 @@ def _animate(args: argparse.Namespace) -> None:
 
 def _simulate(args: argparse.Namespace) -> None:
     from flexarm.figures import plot_tracking
-    from flexarm.reproduce import run_scenario
     from flexarm.results import check_output_dir, prepare_output_dir, write_json, write_timeseries
 
     scenario = _scenario(args)
     out: Path = args.out
     check_output_dir(out, args.overwrite)  # before the run: fail fast
-    result, metrics = run_scenario(scenario)
+    result, metrics = scenario.run()
     prepare_output_dir(out, args.overwrite)
     write_json(metrics.to_dict(), out / "metrics.json")
     write_timeseries(result, out / "timeseries.csv")

@@ -17,7 +17,7 @@ import numpy as np
 
 from flexarm import figures
 from flexarm.claims import Claim, Runs, evaluate_claims
-from flexarm.controllers import Controller, FuzzyAdaptiveController
+from flexarm.controllers import FuzzyAdaptiveController
 from flexarm.errors import SimulationError
 from flexarm.fuzzy import (
     adaptation_curve,
@@ -25,10 +25,10 @@ from flexarm.fuzzy import (
     build_note_schedule,
     note_gain_schedule,
 )
-from flexarm.metrics import Metrics, evaluate
+from flexarm.metrics import Metrics
 from flexarm.results import atomic_path, prepare_output_dir, write_json, write_timeseries
-from flexarm.scenario import Scenario, load_scenario
-from flexarm.simulate import SimulationResult, simulate
+from flexarm.scenario import load_scenario
+from flexarm.simulate import SimulationResult
 
 CONTROLLERS = ("fuzzy", "pd", "spong")
 PLANTS = ("nominal", "soft", "nonlinear")
@@ -87,21 +87,6 @@ SENSITIVITY = (
 )
 
 
-def run_scenario(
-    scenario: Scenario, controller: Controller | None = None
-) -> tuple[SimulationResult, Metrics]:
-    """Simulate a scenario (optionally with another controller) and evaluate it."""
-    trajectory = scenario.build_trajectory()
-    result = simulate(
-        scenario.build_plant(),
-        controller or scenario.build_controller(),
-        trajectory,
-        reference=scenario.build_reference(),
-        **scenario.simulation_settings(),
-    )
-    return result, evaluate(result, trajectory)
-
-
 def reproduce(
     out: Path,
     overwrite: bool = False,
@@ -126,7 +111,7 @@ def reproduce(
     jobs = [(c, p) for p in PLANTS for c in CONTROLLERS]
     for controller, plant in show(jobs, "note's runs"):
         scenario = load_scenario(plant).with_controller(controller)
-        result, metrics = run_scenario(scenario)
+        result, metrics = scenario.run()
         runs[(controller, plant)] = (result, metrics)
         folder = out / f"{controller}-{plant}"
         write_json(metrics.to_dict(), folder / "metrics.json")
@@ -221,7 +206,7 @@ def _sensitivity(show: Progress) -> list[tuple[str, str, Metrics | str]]:
                 schedule=build_note_schedule(**variant.fuzzy_calibration)
             )
         try:
-            _, metrics = run_scenario(changed, controller=controller)
+            _, metrics = changed.run(controller)
         except SimulationError as exc:
             rows.append((variant.label, plant, str(exc)))
         else:

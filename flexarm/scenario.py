@@ -27,7 +27,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from flexarm.arm import load_arm
 from flexarm.controllers import (
@@ -44,6 +44,10 @@ from flexarm.plant import FlexibleJointArm
 from flexarm.reference import FORMS, ReferenceModel
 from flexarm.simulate import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLE_RATE
 from flexarm.trajectory import Circle, Plane, Trajectory, square
+
+if TYPE_CHECKING:
+    from flexarm.metrics import Metrics
+    from flexarm.simulate import SimulationResult
 
 #: Joint models and controllers by name, with the keys their sections take (beside
 #: ``model`` / ``kind``): key -> (kind, range) as in _SCHEMA.
@@ -284,6 +288,21 @@ class Scenario:
         except FlexarmError as exc:
             raise ScenarioError(f"{self._where}: [controller]: {exc}") from exc
         return controller
+
+    def run(self, controller: Controller | None = None) -> tuple[SimulationResult, Metrics]:
+        """Simulate the scenario (optionally with another controller) and evaluate it."""
+        from flexarm.metrics import evaluate
+        from flexarm.simulate import simulate
+
+        trajectory = self.build_trajectory()
+        result = simulate(
+            self.build_plant(),
+            controller or self.build_controller(),
+            trajectory,
+            reference=self.build_reference(),
+            **self.simulation_settings(),
+        )
+        return result, evaluate(result, trajectory)
 
     def simulation_settings(self) -> dict[str, Any]:
         """Keyword arguments for :func:`flexarm.simulate.simulate` from ``[simulation]``."""

@@ -2,7 +2,7 @@
 
 The worker receives a :class:`~flexarm.sweep.spec.Run`'s content as plain data (the run's
 scenario mapping, its source label and id), never a pickled live object; it rebuilds the
-scenario, simulates and evaluates it (:func:`flexarm.reproduce.run_scenario`) and returns
+scenario, simulates and evaluates it (:meth:`flexarm.scenario.Scenario.run`) and returns
 the status, the metrics as JSON text and, on request, the time series as an array. It
 never raises: a :class:`~flexarm.errors.FlexarmError` (an invalid value, a divergence) and
 any unexpected exception become a failed outcome carrying the message (and, for the
@@ -60,13 +60,12 @@ def execute_run(task: Mapping[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {"id": task.get("id"), "status": "failed", "metrics": None,
                            "error": None, "traceback": None, "timeseries": None}
     try:
-        from flexarm.reproduce import run_scenario
         from flexarm.results import timeseries_columns
         from flexarm.scenario import Scenario
         from flexarm.sweep.spec import source_path
 
         scenario = Scenario(task["scenario"], source_path(task["source"]))
-        result, metrics = run_scenario(scenario)
+        result, metrics = scenario.run()
         text = json.dumps(metrics.to_dict(), allow_nan=False)
         if task.get("keep_timeseries"):
             import numpy as np
