@@ -16,7 +16,7 @@ Schema (every section and key optional; defaults are the note's nominal experime
                  (kind = "circle": radius, center, duration, start_angle)
     [reference]  form = "standard" | "printed", omega_n = 10.0, zeta = 0.9
     [controller] kind = "fuzzy" | "pd" | "spong" | "passive", and that controller's gains
-    [simulation] duration, rtol, atol, method, sample_rate
+    [simulation] duration, rtol, atol, method, sample_rate, min_step
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ from flexarm.joints import LinearJoints, NonlinearJoints
 from flexarm.joints import nonlinear as _nonlinear
 from flexarm.plant import FlexibleJointArm
 from flexarm.reference import FORMS, ReferenceModel
-from flexarm.simulate import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_SAMPLE_RATE
+from flexarm.simulate import DEFAULT_ATOL, DEFAULT_MIN_STEP, DEFAULT_RTOL, DEFAULT_SAMPLE_RATE
 from flexarm.trajectory import Circle, Plane, Trajectory, square
 
 if TYPE_CHECKING:
@@ -138,6 +138,7 @@ _SCHEMA: dict[str, dict[str, tuple[str, str]]] = {
         "atol": ("number", "positive"),
         "method": ("str", ""),
         "sample_rate": ("number", "positive"),
+        "min_step": ("number", "positive"),
     },
 }
 _KIND_TEXT = {
@@ -313,6 +314,7 @@ class Scenario:
             "atol": sim.get("atol", DEFAULT_ATOL),
             "method": sim.get("method"),
             "sample_rate": sim.get("sample_rate", DEFAULT_SAMPLE_RATE),
+            "min_step": sim.get("min_step", DEFAULT_MIN_STEP),
         }
 
 

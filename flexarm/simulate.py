@@ -40,6 +40,13 @@ from flexarm.trajectory import Trajectory
 DEFAULT_RTOL = 1e-4
 DEFAULT_ATOL = 1e-6
 DEFAULT_SAMPLE_RATE = 100.0  # Hz
+#: Step-size collapse: over every window of _WINDOW right-hand-side evaluations the run
+#: must advance at least _WINDOW x min_step in time. Healthy runs advance 1e-4..1e-2 s
+#: per evaluation (the nominal run 1.2e-2, a rtol 1e-10 run 3.8e-4, PD under RK45
+#: 5.5e-4); a relay torque chattering on q̇_m = 0 advances 1e-7 s and would take
+#: 5 million evaluations (150 s of wall time) for half a simulated second.
+DEFAULT_MIN_STEP = 1e-6  # s per evaluation
+_WINDOW = 10_000
 _BLOW_UP = 1e6  # any state entry beyond this magnitude (rad, rad/s, m, m/s) is divergence
 _BLOW_UP_SQUARED = _BLOW_UP**2
 
@@ -101,6 +108,7 @@ def simulate(
     atol: float = DEFAULT_ATOL,
     method: str | None = None,
     sample_rate: float = DEFAULT_SAMPLE_RATE,
+    min_step: float = DEFAULT_MIN_STEP,
 ) -> SimulationResult:
     """Integrate the closed loop and sample it.
 
@@ -124,10 +132,14 @@ def simulate(
         method: a :func:`scipy.integrate.solve_ivp` method; default the controller's
             ``integration_method``.
         sample_rate: output samples per second [Hz].
+        min_step: the smallest mean time advance per right-hand-side evaluation [s],
+            measured over windows of 10 000 evaluations; a slower run has a collapsed
+            step size (a loop too stiff or discontinuous for the method) and stops.
 
     Raises:
-        SimulationError: bad tolerances or duration, an integrator failure, or divergence
-            (NaN or blow-up); the message gives the time and the state.
+        SimulationError: bad tolerances or duration, an integrator failure, a step-size
+            collapse, or divergence (NaN or blow-up); the message gives the time and the
+            state.
         TrajectoryError: a point of the trajectory is not reachable
             (:func:`flexarm.ik.check_reachable`, before integrating).
         ControllerError: the controller does not fit the plant.
@@ -136,7 +148,7 @@ def simulate(
     reference = ReferenceModel() if reference is None else reference
     if duration is None:
         duration = trajectory.duration if trajectory is not None else 60.0
-    _check_settings(duration, rtol, atol, sample_rate)
+    _check_settings(duration, rtol, atol, sample_rate, min_step)
     if trajectory is not None and trajectory.dim != m:
         raise SimulationError(
             f"the trajectory has {trajectory.dim} coordinates but the arm's task has {m} "
@@ -162,11 +174,12 @@ def simulate(
     controller = controller.bind(plant, trajectory)
     method = method or controller.integration_method
     A, B = reference.matrices(m)
-    closed_loop = _ClosedLoop(plant, controller, desired, A, B)
+    closed_loop = _ClosedLoop(plant, controller, desired, A, B, min_step, method)
     obs0 = closed_loop.observe(0.0, x0_plant, reference.initial_state(desired(0.0)[0]))
     x0 = np.concatenate([x0_plant, obs0.y_ref, controller.initial_state(obs0)])
 
-    samples = np.linspace(0.0, duration, int(round(duration * sample_rate)) + 1)
+    intervals = max(int(round(duration * sample_rate)), 1)  # so both ends are sampled
+    samples = np.linspace(0.0, duration, intervals + 1)
     cuts = [0.0] + [b for b in desired.breakpoints if 0.0 < b < duration] + [duration]
     pieces_t, pieces_x = [], []
     start = time.perf_counter()
@@ -200,8 +213,12 @@ class _ClosedLoop:
         desired: Trajectory,
         A: np.ndarray,
         B: np.ndarray,
+        min_step: float = DEFAULT_MIN_STEP,
+        method: str = "RK45",
     ) -> None:
         self.plant, self.controller, self.desired = plant, controller, desired
+        self.min_step, self.method = min_step, method
+        self._next_check, self._t_check = _WINDOW, 0.0
         self.A, self.B = A, B
         self._AB = np.hstack([A, B])  # ẋ_m = [A_m B_m] [x_m; u_m] in one product
         self.n_plant = plant.state_size
@@ -218,12 +235,32 @@ class _ClosedLoop:
         # positional: t, q, dq, qm, dqm, arm, y_ref, dy_ref, p_d, v_d
         return Observation(t, q, dq, qm, dqm, self.plant.arm.terms(q, dq), x_ref, dx_ref, p_d, v_d)
 
+    def _check_progress(self, t: float, x: np.ndarray) -> None:
+        """Stop a run whose step size collapsed (see ``DEFAULT_MIN_STEP``)."""
+        advance = t - self._t_check
+        if advance < _WINDOW * self.min_step:
+            raise SimulationError(
+                _failure(
+                    f"the integrator's step size collapsed ({_WINDOW} evaluations advanced "
+                    f"{advance:.3g} s, {advance / _WINDOW:.3g} s each, below min_step = "
+                    f"{self.min_step:g} s: the loop is too stiff or discontinuous for "
+                    f"{self.method})",
+                    t,
+                    x,
+                    self.plant,
+                )
+            )
+        self._next_check += _WINDOW
+        self._t_check = t
+
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         a, b = self.n_plant, self.n_plant + self.n_ref
         return x[:a], x[a:b], x[b:]
 
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
         self.evaluations += 1
+        if self.evaluations >= self._next_check:
+            self._check_progress(t, x)
         # |x_i| < B for every i when |x| < B (one BLAS dot product, which neither warns
         # nor raises on overflow); only a large or non-finite state pays for the
         # entry-wise test, which decides
@@ -302,12 +339,15 @@ def _sample(loop: _ClosedLoop, t: np.ndarray, X: np.ndarray) -> SimulationResult
     )
 
 
-def _check_settings(duration: float, rtol: float, atol: float, sample_rate: float) -> None:
+def _check_settings(
+    duration: float, rtol: float, atol: float, sample_rate: float, min_step: float
+) -> None:
     for name, value, unit in (
         ("duration", duration, " s"),
         ("rtol", rtol, ""),
         ("atol", atol, ""),
         ("sample_rate", sample_rate, " Hz"),
+        ("min_step", min_step, " s"),
     ):
         if not (np.isfinite(value) and value > 0):
             raise SimulationError(f"{name} must be > 0{unit}, got {value}")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -84,10 +86,35 @@ def test_divergence_reports_time_and_state(nominal):
         simulate(nominal, Exploding(), square(), duration=2.0)
 
 
+class Relay(PassiveController):
+    """τ = −50 sign(q̇_m) (+5 N·m on joint 1): slides on q̇_m = 0, a discontinuous RHS."""
+
+    def torque(self, obs, z):
+        return -50.0 * np.sign(obs.dqm) + np.array([5.0, 0.0])
+
+
+def test_step_size_collapse_stops_the_run(nominal):
+    # unchecked, RK45 grinds through ~5 million evaluations for these 0.5 s (measured)
+    with pytest.raises(SimulationError) as info:
+        simulate(nominal, Relay(), square(), duration=0.5)
+    message = str(info.value)
+    assert "step size collapsed (10000 evaluations advanced" in message
+    assert "below min_step = 1e-06 s" in message and "for RK45" in message
+    assert re.search(r"at t = [0-9.e-]+ s: q = \[.*\] rad, dq = .* dqm = \[.*\] rad/s", message)
+
+
+def test_min_step_is_the_collapse_threshold(nominal):
+    """The relay advances ~1.1e-7 s per evaluation: min_step = 1e-8 lets it run."""
+    r = simulate(nominal, Relay(), square(), duration=0.002, min_step=1e-8)
+    assert r.rhs_evaluations > 10_000  # it passed at least one progress check
+    assert r.t[-1] == pytest.approx(0.002)
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
         ({"duration": 0.0}, "duration must be > 0 s, got 0"),
+        ({"min_step": -1e-6}, "min_step must be > 0 s, got -1e-06"),
         ({"rtol": -1e-6}, "rtol must be > 0"),
         ({"atol": float("nan")}, "atol must be > 0"),
         ({"q0": [0.0, 1.0, 2.0]}, r"q0 must be 2 finite numbers, got \[0.0, 1.0, 2.0\]"),
