@@ -6,7 +6,8 @@ example, q ← q + J^T (J J^T + μ² I)^{-1} (p* − Ω(q)); the branch is the o
 selects.
 
 :func:`check_reachable` runs it along a whole trajectory before a simulation, so a path
-that leaves the workspace fails at once with the time and point where it does.
+that leaves the workspace, or passes near a singular configuration, fails at once with the
+time and point where it does.
 
 Elbow branch: the default seed bends every joint after the first by +0.3 rad, so a planar
 arm converges to the positive-elbow solution (q2 > 0 for the note's arm: the elbow on
@@ -29,6 +30,14 @@ if TYPE_CHECKING:
 _TOL = 1e-12  # m: position residual accepted
 _DAMPING = 1e-6
 _MAX_ITER = 500
+#: A configuration is near-singular when the smallest singular value of its task Jacobian
+#: is below this fraction of the arm's reach (σ_min / R, in 1/rad). Following a path at
+#: speed v then needs joint rates up to v / σ_min, and a Jacobian-transpose law has
+#: almost no stiffness along the lost direction. For the note's arm (R = 9 m) 1e-2 means
+#: σ_min < 0.09 m: an elbow within 0.045 rad of straight (the path within 2.3 mm of the
+#: 9 m boundary) or folded with the tip within 0.09 m of the base. The note's square
+#: stays at σ_min / R >= 0.063.
+SINGULARITY_MARGIN = 1e-2
 
 
 def default_seed(arm: Arm, target: np.ndarray) -> np.ndarray:
@@ -92,16 +101,25 @@ def reach_bound(arm: Arm) -> tuple[np.ndarray, float]:
 
 
 def check_reachable(
-    arm: Arm, trajectory: Trajectory, samples: int = 200, seed: np.ndarray | None = None
+    arm: Arm,
+    trajectory: Trajectory,
+    samples: int = 200,
+    seed: np.ndarray | None = None,
+    singularity_margin: float = SINGULARITY_MARGIN,
 ) -> np.ndarray:
     """Check that the arm can follow the trajectory; the joint positions along it.
 
-    Two stages: every point of a dense sampling (10 x ``samples``, plus the breakpoints:
+    Three stages: every point of a dense sampling (10 x ``samples``, plus the breakpoints:
     the square's corners) must lie inside the :func:`reach_bound` ball, then inverse
     kinematics must reach ``samples`` evenly spaced points and the breakpoints, each
     seeded with the previous solution (so the arm follows one branch along the path;
-    the default seed is tried again where that fails). Reaching a point does not prove a
-    controller can track it, but a point no configuration reaches certainly cannot be.
+    the default seed is tried again where that fails), and at each of those
+    configurations the task Jacobian's smallest singular value must be at least
+    ``singularity_margin`` times the reach (:data:`SINGULARITY_MARGIN`). Reaching a point
+    does not prove a controller can track it, but a point no configuration reaches, or
+    reaches only through a singular one, certainly cannot be tracked. For a redundant
+    arm the singular values are those of the configurations inverse kinematics finds,
+    which the joint-space baselines' reference follows too.
 
     Args:
         arm: the arm.
@@ -109,17 +127,22 @@ def check_reachable(
         samples: number of evenly spaced times in [0, duration] for the IK stage (>= 2).
         seed: starting configuration of the first point [rad]; default
             :func:`default_seed`.
+        singularity_margin: the smallest accepted σ_min / reach [1/rad] (>= 0; 0 turns
+            the singularity check off).
 
     Returns:
         Joint positions [rad] at the IK sample times (sorted, breakpoints included),
         shape (N, n).
 
     Raises:
-        TrajectoryError: a wrong dimension or sample count, or a point out of reach; the
-            message names the time and the point.
+        TrajectoryError: a wrong dimension, sample count or margin, a point out of
+            reach, or a point near a singular configuration; the message names the time
+            and the point.
     """
     if not (isinstance(samples, int | np.integer) and samples >= 2):
         raise TrajectoryError(f"samples must be an integer >= 2, got {samples!r}")
+    if not (np.isfinite(singularity_margin) and singularity_margin >= 0):
+        raise TrajectoryError(f"singularity_margin must be >= 0, got {singularity_margin}")
     if trajectory.dim != arm.task.dim:
         raise TrajectoryError(
             f"the trajectory has {trajectory.dim} coordinates but the arm's task has "
@@ -152,5 +175,15 @@ def check_reachable(
             except TrajectoryError as exc:
                 raise TrajectoryError(f"the trajectory leaves the workspace at t = {t:.6g} s: "
                                       f"{exc}") from None
+        smallest = float(np.linalg.svd(arm.jacobian(q), compute_uv=False)[-1])
+        if smallest < singularity_margin * radius:
+            raise TrajectoryError(
+                f"the trajectory passes near a singular configuration at t = {t:.6g} s: point "
+                f"{np.round(p, 6).tolist()} m needs q = {np.round(q, 4).tolist()} rad, where "
+                f"the task Jacobian's smallest singular value is {smallest:.3g} m/rad, below "
+                f"singularity_margin {singularity_margin:g} x the reach {radius:.6g} m "
+                f"(the arm is stretched out or folded there; keep the path away, or lower "
+                f"simulation.singularity_margin)"
+            )
         solutions.append(q)
     return np.array(solutions)

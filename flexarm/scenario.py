@@ -16,7 +16,8 @@ Schema (every section and key optional; defaults are the note's nominal experime
                  (kind = "circle": radius, center, duration, start_angle)
     [reference]  form = "standard" | "printed", omega_n = 10.0, zeta = 0.9
     [controller] kind = "fuzzy" | "pd" | "spong" | "passive", and that controller's gains
-    [simulation] duration, rtol, atol, method, sample_rate, min_step
+    [simulation] duration, rtol, atol, method, sample_rate, min_step,
+                 singularity_margin
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from flexarm.controllers import (
     SpongController,
 )
 from flexarm.errors import FlexarmError, ScenarioError, TrajectoryError
+from flexarm.ik import SINGULARITY_MARGIN
 from flexarm.joints import LinearJoints, NonlinearJoints
 from flexarm.joints import nonlinear as _nonlinear
 from flexarm.plant import FlexibleJointArm
@@ -139,6 +141,7 @@ _SCHEMA: dict[str, dict[str, tuple[str, str]]] = {
         "method": ("str", ""),
         "sample_rate": ("number", "positive"),
         "min_step": ("number", "positive"),
+        "singularity_margin": ("number", "nonnegative"),
     },
 }
 _KIND_TEXT = {
@@ -315,6 +318,7 @@ class Scenario:
             "method": sim.get("method"),
             "sample_rate": sim.get("sample_rate", DEFAULT_SAMPLE_RATE),
             "min_step": sim.get("min_step", DEFAULT_MIN_STEP),
+            "singularity_margin": sim.get("singularity_margin", SINGULARITY_MARGIN),
         }
 
 

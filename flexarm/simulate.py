@@ -29,7 +29,7 @@ from scipy.optimize import root
 
 from flexarm.controllers.base import Controller, Observation
 from flexarm.errors import SimulationError
-from flexarm.ik import check_reachable, solve_ik
+from flexarm.ik import SINGULARITY_MARGIN, check_reachable, solve_ik
 from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
 from flexarm.trajectory import Trajectory
@@ -109,6 +109,7 @@ def simulate(
     method: str | None = None,
     sample_rate: float = DEFAULT_SAMPLE_RATE,
     min_step: float = DEFAULT_MIN_STEP,
+    singularity_margin: float = SINGULARITY_MARGIN,
 ) -> SimulationResult:
     """Integrate the closed loop and sample it.
 
@@ -135,13 +136,16 @@ def simulate(
         min_step: the smallest mean time advance per right-hand-side evaluation [s],
             measured over windows of 10 000 evaluations; a slower run has a collapsed
             step size (a loop too stiff or discontinuous for the method) and stops.
+        singularity_margin: how far from singular configurations the trajectory must stay
+            (:func:`flexarm.ik.check_reachable`; 0 turns the check off).
 
     Raises:
         SimulationError: bad tolerances or duration, an integrator failure, a step-size
             collapse, or divergence (NaN or blow-up); the message gives the time and the
             state.
-        TrajectoryError: a point of the trajectory is not reachable
-            (:func:`flexarm.ik.check_reachable`, before integrating).
+        TrajectoryError: a point of the trajectory is not reachable, or only near a
+            singular configuration (:func:`flexarm.ik.check_reachable`, before
+            integrating).
         ControllerError: the controller does not fit the plant.
     """
     n, m = plant.n, plant.arm.task.dim
@@ -155,7 +159,8 @@ def simulate(
             f"({', '.join(plant.arm.task.names)})"
         )
     if trajectory is not None:
-        check_reachable(plant.arm, trajectory)  # ~15 ms: fail before integrating
+        # ~15 ms: fail before integrating
+        check_reachable(plant.arm, trajectory, singularity_margin=singularity_margin)
     q_start = _initial(q0, n, "q0")
     if q_start is None:
         if trajectory is None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -416,11 +418,67 @@ def test_hole_in_the_workspace_is_found_by_inverse_kinematics(tmp_path):
         check_reachable(arm, Circle(2.5, (1.5, 0.0), 10.0), samples=50)
 
 
+def two_link_smallest_singular_value(point, length=4.5):
+    """σ_min of the l1 = l2 = l arm's task Jacobian at a point, in closed form.
+
+    σ_min σ_max = |det J| = l² |sin q2| and σ_min² + σ_max² = ‖J‖_F² = l² + 2 l² (1 + cos q2),
+    with cos q2 from the law of cosines (either elbow branch gives the same values).
+    """
+    l2 = length**2
+    c2 = (np.dot(point, point) - 2 * l2) / (2 * l2)
+    det, frob2 = l2 * np.sqrt(1 - c2**2), l2 + 2 * l2 * (1 + c2)
+    return np.sqrt((frob2 - np.sqrt(frob2**2 - 4 * det**2)) / 2)
+
+
+def singular_point(message):
+    match = re.search(r"point \[(.*?)\] m needs q = .* smallest singular value is (\S+) m/rad",
+                      message)
+    return np.array([float(v) for v in match.group(1).split(",")]), float(match.group(2))
+
+
+def test_stretched_out_corner_is_flagged_as_near_singular(arm):
+    """Side 12.727 m puts the first corner 1.5 mm inside the 9 m reach: a straight elbow."""
+    with pytest.raises(TrajectoryError) as info:
+        check_reachable(arm, square(side=12.727))
+    message = str(info.value)
+    assert message.startswith("the trajectory passes near a singular configuration at t = 0 s: "
+                              "point [6.3635, -6.3635] m needs q = [")
+    point, smallest = singular_point(message)
+    assert smallest == pytest.approx(two_link_smallest_singular_value(point), rel=2e-3)
+    assert smallest < 0.01 * 9.0 and "below singularity_margin 0.01 x the reach 9 m" in message
+    # the same corner passes with the check off, and side 12.72 (σ_min / R = 0.0158) passes
+    # the default margin but not a margin of 0.02
+    check_reachable(arm, square(side=12.727), singularity_margin=0.0)
+    check_reachable(arm, square(side=12.72))
+    with pytest.raises(TrajectoryError, match="near a singular configuration"):
+        check_reachable(arm, square(side=12.72), singularity_margin=0.02)
+
+
+def test_circle_through_the_base_is_flagged_as_folded(arm):
+    """A 2 m circle through the base folds the elbow to π there (at t = 5 s): the check
+    stops at the first IK sample closer than σ_min = 0.09 m, which folded is about |p|."""
+    with pytest.raises(TrajectoryError) as info:
+        check_reachable(arm, Circle(1.0, (1.0, 0.0), 10.0))
+    message = str(info.value)
+    t = float(re.search(r"configuration at t = (\S+) s", message).group(1))
+    point, smallest = singular_point(message)
+    assert 4.8 < t < 5.0 and np.linalg.norm(point) < 0.09
+    assert smallest == pytest.approx(two_link_smallest_singular_value(point), rel=2e-3)
+    assert smallest == pytest.approx(np.linalg.norm(point), rel=2e-3)
+
+
+def test_near_singular_path_stops_simulate_before_integrating(nominal):
+    with pytest.raises(TrajectoryError, match="near a singular configuration at t = 0 s"):
+        simulate(nominal, FuzzyAdaptiveController(), square(side=12.727))
+
+
 def test_reachability_argument_errors(arm):
     with pytest.raises(TrajectoryError, match="3 coordinates but the arm's task has 2"):
         check_reachable(arm, Circle(1.0, (0, 0, 0), plane=Plane()))
     with pytest.raises(TrajectoryError, match="samples must be an integer >= 2"):
         check_reachable(arm, square(), samples=1)
+    with pytest.raises(TrajectoryError, match="singularity_margin must be >= 0, got -0.1"):
+        check_reachable(arm, square(), singularity_margin=-0.1)
 
 
 # ---------------------------------------------------------------------- closed loop, n > m
