@@ -9,8 +9,10 @@
 ``flexarm urdf show``     a URDF's joints, links, masses, lengths, inertias and chain
 ``flexarm urdf edit``     a copy of a URDF with link masses or lengths changed
 
-Errors print one line, ``error: ...``, on stderr and exit with 2 for bad input and 1 for
-runtime failures; ``--debug`` shows the traceback instead.
+Errors print one line, ``error: ...``, on stderr and exit with 2 for bad input (files,
+values, command-line arguments) and 1 for runtime failures; ``--debug`` (before or after
+the command) shows the traceback instead. An exception flexarm did not raise on purpose
+is a bug: it too prints one line, naming its type, and exits with 1.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import math
 import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from flexarm.errors import ClusterError, FlexarmError, SimulationError
 from flexarm.scenario import CONTROLLERS, Scenario, builtin_names, load_scenario
@@ -36,26 +38,58 @@ _RUNTIME_ERRORS = (SimulationError, ClusterError)
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``flexarm`` console script; returns the exit code."""
     parser = _parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a usage error (2), already printed
+        return exc.code if isinstance(exc.code, int) else 2
+    debug = getattr(args, "debug", False)
     try:
         args.run(args)
     except FlexarmError as exc:
-        if args.debug:
+        if debug:
             raise
         print(f"error: {exc}", file=sys.stderr)
         return 1 if isinstance(exc, _RUNTIME_ERRORS) else 2
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:
+        if debug:
+            raise
+        print(
+            f"error: unexpected {type(exc).__name__}: {exc} (a bug in flexarm; "
+            "--debug shows the traceback)",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with flexarm's one-line errors, and ``--debug`` on every (sub)command.
+
+    argparse prints the usage and ``prog: error: message``; flexarm's errors are one
+    ``error:`` line naming the command, the argument and what is allowed.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.add_argument(
+            "--debug",
+            action="store_true",
+            default=argparse.SUPPRESS,  # a subcommand's default must not reset the main one
+            help="show the traceback of an error",
+        )
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="flexarm",
         description="Flexible-joint arms and the direct fuzzy adaptive composite controller.",
     )
-    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     sim = sub.add_parser("simulate", help="simulate one run and write its results")

@@ -152,6 +152,10 @@ BAD_SCENARIOS = [
     ('[controller]\nkind = "lqr"\n', "controller.kind must be one of fuzzy, pd, spong, passive"),
     ("[controller]\nfast_gain = -1.0\n", "controller.fast_gain must be >= 0"),
     ("[simulation]\nrtol = 0.0\n", "simulation.rtol must be > 0"),
+    ("[simulation]\nmin_step = 0\n", "simulation.min_step must be > 0"),
+    ("[simulation]\nsingularity_margin = -0.5\n", "simulation.singularity_margin must be >= 0"),
+    ("[trajectory]\nside = 19.0\n", r"point \[9.5, -9.5\] m is not reachable"),
+    ("[trajectory]\nside = 12.727\n", "passes near a singular configuration at t = 0 s"),
     ('[simulation]\nmethod = "Euler"\n', "simulation.method must be one of"),
     ("[simulation]\nduration = true\n", "simulation.duration must be a number"),
     ('colour = "red"\n', "unknown key 'colour'"),
@@ -194,6 +198,61 @@ def test_negative_tolerance_is_a_usage_error(tmp_path, capsys):
 def test_scenario_mapping_validation():
     with pytest.raises(ScenarioError, match="unknown key reference.omega"):
         Scenario({"reference": {"omega": 3.0}})
+
+
+BAD_ARGUMENTS = [
+    ([], "flexarm: the following arguments are required: COMMAND"),
+    (["simulate"], "flexarm simulate: the following arguments are required: --out"),
+    (["simulate", "--out", "o", "--fps", "-1"], "argument --fps: must be a number > 0, got '-1'"),
+    (["simulate", "--out", "o", "--speed", "nan"], "argument --speed: must be a number > 0"),
+    (["simulate", "--out", "o", "--duration", "abc"], "argument --duration: invalid float value"),
+    (["simulate", "--out", "o", "--plant", "moon"], "argument --plant: invalid choice: 'moon'"),
+    (["simulate", "--out", "o", "--controller", "lqr"], "argument --controller: invalid choice"),
+    (["simulate", "--out", "o", "--plant", "soft", "--scenario", "s.toml"],
+     "argument --scenario: not allowed with argument --plant"),
+    (["simulate", "--out", "o", "--colour", "red"], "unrecognized arguments: --colour red"),
+    (["fly"], "argument COMMAND: invalid choice: 'fly'"),
+    (["urdf", "show"], "flexarm urdf show: the following arguments are required: file"),
+    (["sweep", "--out", "o", "--workers", "two"], "argument --workers"),
+]
+
+
+@pytest.mark.parametrize(("argv", "message"), BAD_ARGUMENTS)
+def test_bad_arguments_are_one_error_line(capsys, argv, message):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    assert err.startswith("error: flexarm") and message in err, err
+    assert err.rstrip().endswith("--help)")  # where to look
+
+
+def test_help_still_exits_zero(capsys):
+    assert main(["simulate", "--help"]) == 0
+    assert "usage: flexarm simulate" in capsys.readouterr().out
+
+
+def test_debug_after_the_command_shows_the_traceback(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[joints]\nstiffness = -1.0\n")
+    with pytest.raises(ScenarioError, match="joints.stiffness must be > 0"):
+        main(["simulate", "--scenario", str(bad), "--out", str(tmp_path / "o"), "--debug"])
+    with pytest.raises(ScenarioError):
+        main(["--debug", "simulate", "--scenario", str(bad), "--out", str(tmp_path / "o")])
+
+
+def test_a_bug_is_one_line_without_debug(monkeypatch, capsys, tmp_path):
+    """An exception flexarm did not raise on purpose: one line naming it, exit 1."""
+
+    def broken(args):
+        raise ZeroDivisionError("float division by zero")
+
+    monkeypatch.setattr("flexarm.cli._fuzzy_export", broken)
+    assert main(["fuzzy-export", "--out", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert err == ("error: unexpected ZeroDivisionError: float division by zero (a bug in "
+                   "flexarm; --debug shows the traceback)\n")
+    with pytest.raises(ZeroDivisionError):
+        main(["fuzzy-export", "--out", str(tmp_path), "--debug"])
 
 
 def test_console_script_runs_without_traceback(tmp_path):
