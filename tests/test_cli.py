@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from flexarm.cli import main
-from flexarm.errors import ScenarioError
+from flexarm.errors import ScenarioError, TrajectoryError, UrdfError
 from flexarm.scenario import Scenario, builtin_names, load_scenario
 
 EXPECTED_COLUMNS = [
@@ -138,50 +138,64 @@ def test_builtin_scenarios_are_the_notes_plants():
 
 
 BAD_SCENARIOS = [
-    ("[joints]\nstiffness = -5.0\n", "joints.stiffness must be > 0, got -5"),
-    ("[joints]\nstiffness = nan\n", "joints.stiffness must be finite"),
-    ("[joints]\nstiffnes = 5.0\n", "unknown key joints.stiffnes; allowed: model, stiffness"),
-    ('[joints]\nmodel = "rubber"\n', "joints.model must be one of linear, nonlinear"),
-    ("[joints]\nstiffness = [500.0, 500.0, 500.0]\n", "expected a scalar or 2 values, got 3"),
-    ('[joints]\nmotor_inertia = "heavy"\n', "joints.motor_inertia must be a number or a list"),
-    ('[arm]\nurdf = "missing.urdf"\n', "URDF file not found"),
-    ('[trajectory]\nkind = "circle"\n', "trajectory.radius is required for a circle"),
-    ("[trajectory]\ncenter = [1.0]\n", r"trajectory.center must be \[x, y\] in m"),
-    ("[trajectory]\nduration = 0\n", "trajectory.duration must be > 0"),
-    ('[reference]\nform = "book"\n', "reference.form must be one of standard, printed"),
-    ('[controller]\nkind = "lqr"\n', "controller.kind must be one of fuzzy, pd, spong, passive"),
-    ("[controller]\nfast_gain = -1.0\n", "controller.fast_gain must be >= 0"),
-    ("[simulation]\nrtol = 0.0\n", "simulation.rtol must be > 0"),
-    ("[simulation]\nmin_step = 0\n", "simulation.min_step must be > 0"),
-    ("[simulation]\nsingularity_margin = -0.5\n", "simulation.singularity_margin must be >= 0"),
-    ("[trajectory]\nside = 19.0\n", r"point \[9.5, -9.5\] m is not reachable"),
-    ("[trajectory]\nside = 12.727\n", "passes near a singular configuration at t = 0 s"),
-    ('[simulation]\nmethod = "Euler"\n', "simulation.method must be one of"),
-    ("[simulation]\nduration = true\n", "simulation.duration must be a number"),
-    ('colour = "red"\n', "unknown key 'colour'"),
-    ('[joints]\nmodel = "nonlinear"\nfriction = 1\n', "joints.friction must be true or false"),
-    ('[joints]\nmodel = "nonlinear"\nwindup_stiffness = 900.0\n', "windup_stiffness"),
-    ('[joints]\nmodel = "linear"\nfriction = true\n', "unknown key joints.friction"),
-    ('[controller]\nkind = "pd"\nkp = -1.0\n', "controller.kp must be > 0"),
-    ('[controller]\nkind = "pd"\nfast_gain = 3.0\n', "unknown key controller.fast_gain"),
-    ('[controller]\nkind = "spong"\nadaptive = "yes"\n', "controller.adaptive must be true"),
-    ("joints = 5\n", r"\[joints\] must be a table"),
-    ("[joints\n", "invalid TOML"),
+    ("[joints]\nstiffness = -5.0\n", ScenarioError, "joints.stiffness must be > 0, got -5"),
+    ("[joints]\nstiffness = nan\n", ScenarioError, "joints.stiffness must be finite"),
+    ("[joints]\nstiffnes = 5.0\n", ScenarioError,
+     "unknown key joints.stiffnes; allowed: model, stiffness"),
+    ('[joints]\nmodel = "rubber"\n', ScenarioError,
+     "joints.model must be one of linear, nonlinear"),
+    ("[joints]\nstiffness = [500.0, 500.0, 500.0]\n", ScenarioError,
+     "expected a scalar or 2 values, got 3"),
+    ('[joints]\nmotor_inertia = "heavy"\n', ScenarioError,
+     "joints.motor_inertia must be a number or a list"),
+    ('[arm]\nurdf = "missing.urdf"\n', UrdfError, "URDF file not found"),
+    ('[trajectory]\nkind = "circle"\n', ScenarioError,
+     "trajectory.radius is required for a circle"),
+    ("[trajectory]\ncenter = [1.0]\n", ScenarioError, r"trajectory.center must be \[x, y\] in m"),
+    ("[trajectory]\nduration = 0\n", ScenarioError, "trajectory.duration must be > 0"),
+    ('[reference]\nform = "book"\n', ScenarioError,
+     "reference.form must be one of standard, printed"),
+    ('[controller]\nkind = "lqr"\n', ScenarioError,
+     "controller.kind must be one of fuzzy, pd, spong, passive"),
+    ("[controller]\nfast_gain = -1.0\n", ScenarioError, "controller.fast_gain must be >= 0"),
+    ("[simulation]\nrtol = 0.0\n", ScenarioError, "simulation.rtol must be > 0"),
+    ("[simulation]\nmin_step = 0\n", ScenarioError, "simulation.min_step must be > 0"),
+    ("[simulation]\nsingularity_margin = -0.5\n", ScenarioError,
+     "simulation.singularity_margin must be >= 0"),
+    ("[trajectory]\nside = 19.0\n", TrajectoryError, r"point \[9.5, -9.5\] m is not reachable"),
+    ("[trajectory]\nside = 12.727\n", TrajectoryError,
+     "passes near a singular configuration at t = 0 s"),
+    ('[simulation]\nmethod = "Euler"\n', ScenarioError, "simulation.method must be one of"),
+    ("[simulation]\nduration = true\n", ScenarioError, "simulation.duration must be a number"),
+    ('colour = "red"\n', ScenarioError, "unknown key 'colour'"),
+    ('[joints]\nmodel = "nonlinear"\nfriction = 1\n', ScenarioError,
+     "joints.friction must be true or false"),
+    ('[joints]\nmodel = "nonlinear"\nwindup_stiffness = 900.0\n', ScenarioError,
+     "windup_stiffness"),
+    ('[joints]\nmodel = "linear"\nfriction = true\n', ScenarioError, "unknown key joints.friction"),
+    ('[controller]\nkind = "pd"\nkp = -1.0\n', ScenarioError, "controller.kp must be > 0"),
+    ('[controller]\nkind = "pd"\nfast_gain = 3.0\n', ScenarioError,
+     "unknown key controller.fast_gain"),
+    ('[controller]\nkind = "spong"\nadaptive = "yes"\n', ScenarioError,
+     "controller.adaptive must be true"),
+    ("joints = 5\n", ScenarioError, r"\[joints\] must be a table"),
+    ("[joints\n", ScenarioError, "invalid TOML"),
 ]
 
 
-@pytest.mark.parametrize(("text", "message"), BAD_SCENARIOS)
-def test_bad_scenario_files(tmp_path, capsys, text, message):
+@pytest.mark.parametrize(("text", "error", "message"), BAD_SCENARIOS)
+def test_bad_scenario_files(tmp_path, capsys, text, error, message):
     path = tmp_path / "bad.toml"
     path.write_text(text)
-    code = main(
-        ["simulate", "--scenario", str(path), "--duration", "0.1", "--out", str(tmp_path / "o")]
-    )
+    argv = ["simulate", "--scenario", str(path), "--duration", "0.1", "--out", str(tmp_path / "o")]
+    code = main(argv)
     err = capsys.readouterr().err
     assert code == 2
     assert err.startswith("error: ")
     assert len(err.strip().splitlines()) == 1
     assert re.search(message, err), err
+    with pytest.raises(error, match=message):  # the class, seen through --debug
+        main([*argv, "--debug"])
     assert not (tmp_path / "o").exists()
 
 
@@ -236,7 +250,7 @@ def test_debug_after_the_command_shows_the_traceback(tmp_path):
     bad.write_text("[joints]\nstiffness = -1.0\n")
     with pytest.raises(ScenarioError, match="joints.stiffness must be > 0"):
         main(["simulate", "--scenario", str(bad), "--out", str(tmp_path / "o"), "--debug"])
-    with pytest.raises(ScenarioError):
+    with pytest.raises(ScenarioError, match="joints.stiffness must be > 0"):
         main(["--debug", "simulate", "--scenario", str(bad), "--out", str(tmp_path / "o")])
 
 
