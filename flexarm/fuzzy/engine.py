@@ -33,10 +33,11 @@ from __future__ import annotations
 import math
 import operator
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import cache
 from types import ModuleType
-from typing import Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -601,8 +602,8 @@ def _check_output_sets(output_sets: object) -> tuple[MembershipSet, ...]:
 
 def _check_universe(universe: object) -> tuple[float, float]:
     try:
-        lo, hi = universe  # type: ignore[misc]
-        lo, hi = float(lo), float(hi)
+        first, second = cast("Iterable[Any]", universe)
+        lo, hi = float(first), float(second)
     except (TypeError, ValueError):
         raise FuzzyError(f"output_universe must be a pair (lo, hi), got {universe!r}") from None
     if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):

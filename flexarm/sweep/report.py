@@ -23,7 +23,7 @@ import csv
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -49,7 +49,7 @@ _LABELS = {
 _COLORS = {"fuzzy": "C0", "pd": "C1", "spong": "C2", "passive": "C7"}
 
 
-def _scalar(value: Any) -> bool:
+def _scalar(value: Any) -> TypeGuard[int | float]:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
@@ -157,13 +157,13 @@ def _plot(metric: str, definition: dict[str, Any], records: list[RunRecord], out
             ax.legend(fontsize=8)
     fig.suptitle(_title(definition, metric), fontsize=10)
     fig.tight_layout()
-    path = out / f"sweep_{metric}.png"
+    png = out / f"sweep_{metric}.png"
     try:
-        with atomic_path(path) as tmp:
+        with atomic_path(png) as tmp:
             fig.savefig(tmp, format="png", dpi=120)
     finally:
         plt.close(fig)
-    return path
+    return png
 
 
 def _title(definition: dict[str, Any], metric: str) -> str:
@@ -175,7 +175,8 @@ def _title(definition: dict[str, Any], metric: str) -> str:
             f"({design}{duration})")
 
 
-def _failed_marks(ax: Any, xs: list[float], color: str, label: str | None, row: int = 0) -> None:
+def _failed_marks(ax: Any, xs: list[float], color: str | tuple[float, ...], label: str | None,
+                  row: int = 0) -> None:
     """Crosses along the bottom edge (one row per controller) at the failed runs' values."""
     if xs:
         ax.plot(xs, [0.02 + 0.035 * row] * len(xs), "x", color=color, ms=7, mew=2,

@@ -489,7 +489,7 @@ class SweepSpec:
         """Every run of the sweep, in design order (points, then controllers)."""
         source = source_label(self.scenario)
         bases = {c: _plain(self._base(c).data) for c in self.controllers}
-        runs = []
+        runs: list[Run] = []
         for index, point in enumerate(self.points()):
             for c in self.controllers:
                 data = copy.deepcopy(bases[c])
