@@ -274,14 +274,14 @@ class _ClosedLoop:
         a, b = self.n_plant, self.n_plant + self.n_ref
         x_plant, z = x[:a], x[b:]
         obs = self.observe(t, x_plant, x[a:b])
-        tau = self.controller.torque(obs, z)
-        ddq, ddqm = self.plant.accelerations(obs.arm, x_plant, tau)
         # ẋ = [q̇, q̈, q̇_m, q̈_m, ẋ_m, ż] (plant.derivative's layout, then the rest)
         if self._stateless:
+            tau = self.controller.torque(obs, z)
+            ddq, ddqm = self.plant.accelerations(obs.arm, x_plant, tau)
             return np.concatenate([obs.dq, ddq, obs.dqm, ddqm, obs.dy_ref])
-        return np.concatenate(
-            [obs.dq, ddq, obs.dqm, ddqm, obs.dy_ref, self.controller.state_derivative(obs, z)]
-        )
+        tau, dz = self.controller.torque_and_derivative(obs, z)
+        ddq, ddqm = self.plant.accelerations(obs.arm, x_plant, tau)
+        return np.concatenate([obs.dq, ddq, obs.dqm, ddqm, obs.dy_ref, dz])
 
 
 class _Hold:

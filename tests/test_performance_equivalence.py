@@ -258,10 +258,29 @@ def _reference_rhs(loop, t, x):
         kp = lam_p * c.schedule.position_output_gain
         kd = lam_d * c.schedule.velocity_output_gain
         tau = obs.arm.J.T @ (kp * e[:m] + kd * e[m:]) + np.asarray(c.fast_gain) * (dq - dqm)
+        dz = loop.controller.state_derivative(obs, z)
     else:
-        tau = loop.controller.torque(obs, z)
+        tau, dz = _separate_torque_and_derivative(loop.controller, obs, z)
     dx_plant = loop.plant.derivative(x_plant, tau, obs.arm)
-    return np.concatenate([dx_plant, obs.dy_ref, loop.controller.state_derivative(obs, z)])
+    return np.concatenate([dx_plant, obs.dy_ref, dz])
+
+
+def _separate_torque_and_derivative(c, obs, z):
+    """The joint-space baselines' torque and ż as they were: each computed on its own
+    (q̇_d twice for PD, the target and the regressor twice for adaptive Spong)."""
+    n = c.joints.n
+    if isinstance(c, PDController):
+        q_d = z[:n]
+        tau = c.kp * (q_d - obs.qm) + c.kd * (c.joints.velocity(obs, q_d) - obs.dqm)
+        return tau, c.joints.velocity(obs, q_d)
+    target = c.joints.target(obs, z[:n])
+    slow, sigma, _ = c._slow(obs, target, z[n:])
+    tau = slow - c.Kd * sigma + c.Kv * (obs.dq - obs.dqm)
+    if not c.adaptive:
+        return tau, c.joints.velocity(obs, z[:n])
+    target = c.joints.target(obs, z[:n])
+    _, sigma, Y = c._slow(obs, target, z[n:])
+    return tau, np.concatenate([target.dq, -c.adaptation_gain * (Y.T @ sigma)])
 
 
 @pytest.mark.parametrize("controller", [FuzzyAdaptiveController(), PDController(),

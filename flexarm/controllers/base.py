@@ -101,6 +101,17 @@ class Controller(ABC):
         """ż of the internal state (empty for static laws)."""
         return np.zeros(self.state_size)
 
+    def torque_and_derivative(
+        self, obs: Observation, z: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(:meth:`torque`, :meth:`state_derivative`) together, for the right-hand side.
+
+        The simulator calls this for a controller with internal state. Override where
+        the two share work (the joint-space baselines' q̇_d, q̈_d and regressor), so it
+        is done once per evaluation.
+        """
+        return self.torque(obs, z), self.state_derivative(obs, z)
+
     def log(self, obs: Observation, z: np.ndarray) -> np.ndarray:
         """Values of the logged quantities :meth:`log_names` at this instant."""
         return np.zeros(0)

@@ -35,6 +35,7 @@ the per-joint gains and logs q_d and the joint and inverse-kinematics errors.
 from __future__ import annotations
 
 import copy
+from abc import abstractmethod
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -271,19 +272,22 @@ class JointSpaceController(Controller):
         """Initial value of the subclass's state (default empty)."""
         return np.zeros(0)
 
-    def state_derivative(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        """ż = [q̇_d, extra derivative]."""
-        n = self.joints.n
-        if self.extra_state_size == 0:
-            return self.joints.velocity(obs, z[:n])
-        target = self.joints.target(obs, z[:n])
-        return np.concatenate([target.dq, self._extra_derivative(obs, target, z[n:])])
+    @abstractmethod
+    def torque_and_derivative(
+        self, obs: Observation, z: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(τ, ż = [q̇_d, extra derivative]) at this instant.
 
-    def _extra_derivative(
-        self, obs: Observation, target: JointTarget, extra: np.ndarray
-    ) -> np.ndarray:
-        """Derivative of the subclass's state (default empty)."""
-        return np.zeros(0)
+        The law; q̇_d (and q̈_d, the regressor) are computed once for both.
+        """
+
+    def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
+        """τ [N·m] (:meth:`torque_and_derivative`)."""
+        return self.torque_and_derivative(obs, z)[0]
+
+    def state_derivative(self, obs: Observation, z: np.ndarray) -> np.ndarray:
+        """ż = [q̇_d, extra derivative] (:meth:`torque_and_derivative`)."""
+        return self.torque_and_derivative(obs, z)[1]
 
     def log_names(self, plant: FlexibleJointArm) -> tuple[str, ...]:
         """q_d1..q_dn [rad], ``joint_error`` ‖q_d − q‖ [rad], ``ik_error`` ‖p_m − Ω(q_d)‖ [m]."""

@@ -88,17 +88,19 @@ class PDController(JointSpaceController):
         per_joint(self.kd, plant.n, "pd.kd (K_d)")
         per_joint(self.stiffness, plant.n, "pd.stiffness (K̂)")
 
-    def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        """τ [N·m] of the chosen form."""
+    def torque_and_derivative(
+        self, obs: Observation, z: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(τ [N·m] of the chosen form, ż = q̇_d)."""
         q_d = z[: self.joints.n]
         kp, kd = np.asarray(self.kp), np.asarray(self.kd)
         arm = self.joints.arm
         g = arm.gravity_torque(q_d) if arm.has_gravity else 0.0
         qm_d = q_d + g / np.asarray(self.stiffness)  # = q_d without gravity
-        if self.form == "regulation":
-            return kp * (qm_d - obs.qm) - kd * obs.dqm + g
         dq_d = self.joints.velocity(obs, q_d)
-        return kp * (qm_d - obs.qm) + kd * (dq_d - obs.dqm) + g
+        if self.form == "regulation":
+            return kp * (qm_d - obs.qm) - kd * obs.dqm + g, dq_d
+        return kp * (qm_d - obs.qm) + kd * (dq_d - obs.dqm) + g, dq_d
 
     def log_names(self, plant: FlexibleJointArm) -> tuple[str, ...]:
         """The base's (q_d, ``joint_error``, ``ik_error``) and ``motor_error`` ‖q_d − q_m‖ [rad]."""

@@ -202,21 +202,20 @@ class SpongController(JointSpaceController):
             slow = slow + arm.gravity_torque(obs.q)
         return slow, sigma, None
 
-    def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        """τ = τ_s + τ_f [N·m] (module docstring)."""
+    def torque_and_derivative(
+        self, obs: Observation, z: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(τ = τ_s + τ_f [N·m], ż = [q̇_d, θ̂̇]) at this instant (module docstring).
+
+        θ̂̇ = −Γ Yᵀ σ (Slotine–Li), from the same target and regressor as τ.
+        """
         n = self.joints.n
         target = self.joints.target(obs, z[:n])
-        feedforward, sigma, _ = self._slow(obs, target, z[n:])
-        return feedforward - np.asarray(self.Kd) * sigma + np.asarray(self.Kv) * (obs.dq - obs.dqm)
-
-    def _extra_derivative(
-        self, obs: Observation, target: JointTarget, extra: np.ndarray
-    ) -> np.ndarray:
-        """θ̂̇ = −Γ Yᵀ σ (Slotine–Li)."""
-        _, sigma, Y = self._slow(obs, target, extra)
+        feedforward, sigma, Y = self._slow(obs, target, z[n:])
+        tau = feedforward - np.asarray(self.Kd) * sigma + np.asarray(self.Kv) * (obs.dq - obs.dqm)
         if Y is None:  # not adaptive: no parameter state
-            return np.zeros(0)
-        return -np.asarray(self.adaptation_gain) * (Y.T @ sigma)
+            return tau, target.dq
+        return tau, np.concatenate([target.dq, -np.asarray(self.adaptation_gain) * (Y.T @ sigma)])
 
     def log_names(self, plant: FlexibleJointArm) -> tuple[str, ...]:
         """The base's logs and ``sigma`` ‖σ‖ [rad/s]; adaptive mode adds three more.
