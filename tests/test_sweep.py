@@ -285,7 +285,10 @@ def test_local_sweep_records_failures_resumes_and_reports(tmp_path, capsys):
 
 def test_other_sweep_in_the_same_folder_is_refused(tmp_path, capsys):
     out = tmp_path / "s"
+    environment = dict(os.environ)
     assert main(["sweep", "--duration", "1", "--workers", "1", "--out", str(out)]) == 0
+    # the local cluster's OMP_NUM_THREADS=1 etc. do not stay in the client's environment
+    assert dict(os.environ) == environment
     assert main(["sweep", "--duration", "2", "--workers", "1", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "holds another sweep (differs in duration: 1.0 there, 2.0 now)" in err

@@ -74,6 +74,27 @@ def _sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
+@contextlib.contextmanager
+def _environment_restored() -> Iterator[None]:
+    """Undo what a LocalCluster writes into this process's environment.
+
+    distributed's nannies apply their ``pre-spawn-environ`` (OMP_NUM_THREADS,
+    MKL_NUM_THREADS and OPENBLAS_NUM_THREADS = 1, MALLOC_TRIM_THRESHOLD_, a
+    PYTHONHASHSEED) to the client's ``os.environ`` and leave it there (measured with
+    distributed 2026.11), so every process the caller starts afterwards would inherit
+    single-threaded BLAS. The workers get them either way.
+    """
+    saved = dict(os.environ)
+    try:
+        yield
+    finally:
+        for key in set(os.environ) - set(saved):
+            del os.environ[key]
+        for key, value in saved.items():
+            if os.environ.get(key) != value:
+                os.environ[key] = value
+
+
 def _check_workers(client: Any, where: str) -> int:
     """Threads of the cluster's workers; ClusterError if a worker cannot import flexarm."""
     try:
@@ -139,6 +160,12 @@ def open_cluster(
     count = (os.cpu_count() or 1) if workers is None else workers
     if count < 1:
         raise ClusterError(f"--workers must be >= 1, got {count}")
+    with _environment_restored():
+        yield from _local_cluster(distributed, count)
+
+
+def _local_cluster(distributed: Any, count: int) -> Iterator[Connection]:
+    """The body of :func:`open_cluster` for a local cluster of ``count`` workers."""
     try:
         with _sigint_ignored():
             cluster = distributed.LocalCluster(
