@@ -214,17 +214,17 @@ def _animate(args: argparse.Namespace) -> None:
 
 def _simulate(args: argparse.Namespace) -> None:
     from flexarm.figures import plot_tracking
-    from flexarm.results import check_output_dir, prepare_output_dir, write_json, write_timeseries
+    from flexarm.results import check_output_dir, staged_output_dir, write_json, write_timeseries
 
     scenario = _scenario(args)
     out: Path = args.out
     check_output_dir(out, args.overwrite)  # before the run: fail fast
     result, metrics = scenario.run()
-    prepare_output_dir(out, args.overwrite)
-    write_json(metrics.to_dict(), out / "metrics.json")
-    write_timeseries(result, out / "timeseries.csv")
     title = f"{result.controller} controller, {scenario.name} plant"
-    plot_tracking(result, out / "tracking.png", title)
+    with staged_output_dir(out, args.overwrite) as stage:
+        write_json(metrics.to_dict(), stage / "metrics.json")
+        write_timeseries(result, stage / "timeseries.csv")
+        plot_tracking(result, stage / "tracking.png", title)
     overshoot = "n/a" if metrics.overshoot_m is None else f"{metrics.overshoot_m:.4f} m"
     print(
         f"{title}: overshoot {overshoot}, RMS path error {metrics.rms_path_error_m:.4f} m, "

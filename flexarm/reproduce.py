@@ -26,7 +26,7 @@ from flexarm.fuzzy import (
     note_gain_schedule,
 )
 from flexarm.metrics import Metrics
-from flexarm.results import atomic_path, prepare_output_dir, write_json, write_timeseries
+from flexarm.results import atomic_path, staged_output_dir, write_json, write_timeseries
 from flexarm.scenario import load_scenario
 from flexarm.simulate import SimulationResult
 
@@ -96,33 +96,37 @@ def reproduce(
     """Run the note's experiment and write everything to ``out``; returns the claims.
 
     Args:
-        out: output folder; it must not exist (or be empty) unless ``overwrite``.
+        out: output folder; it must not exist (or be empty) unless ``overwrite``. It is
+            built beside ``out`` and renamed into place when complete, so a failed or
+            interrupted reproduction leaves ``out`` as it was.
         overwrite: replace an existing output folder.
         sensitivity: also run the sensitivity study of the unprinted details.
         progress: wraps a list of jobs to show progress (given the jobs and a
             description, e.g. a ``tqdm`` bar); ``None`` shows nothing.
 
     Raises:
-        ExportError: ``out`` exists and is not empty (and ``overwrite`` is false).
+        ExportError: ``out`` exists and is not empty (and ``overwrite`` is false), or
+            cannot be written.
     """
-    prepare_output_dir(out, overwrite)
     show: Progress = progress or (lambda jobs, desc: jobs)
     runs: dict[tuple[str, str], tuple[SimulationResult, Metrics]] = {}
     jobs = [(c, p) for p in PLANTS for c in CONTROLLERS]
-    for controller, plant in show(jobs, "note's runs"):
-        scenario = load_scenario(plant).with_controller(controller)
-        result, metrics = scenario.run()
-        runs[(controller, plant)] = (result, metrics)
-        folder = out / f"{controller}-{plant}"
-        write_json(metrics.to_dict(), folder / "metrics.json")
-        write_timeseries(result, folder / "timeseries.csv")
-    write_json({f"{c}/{p}": m.to_dict() for (c, p), (_, m) in runs.items()}, out / "summary.json")
-    _note_figures(out, runs)
-    schedule = note_gain_schedule()
-    zero = schedule.lambdas(np.zeros(1), np.zeros(1))
-    claims = evaluate_claims(runs, (float(zero[0][0]), float(zero[1][0])))
-    study = _sensitivity(show) if sensitivity else []
-    _write_report(out / "report.md", claims, runs, study)
+    with staged_output_dir(out, overwrite) as stage:  # out appears complete, or not at all
+        for controller, plant in show(jobs, "note's runs"):
+            scenario = load_scenario(plant).with_controller(controller)
+            result, metrics = scenario.run()
+            runs[(controller, plant)] = (result, metrics)
+            folder = stage / f"{controller}-{plant}"
+            write_json(metrics.to_dict(), folder / "metrics.json")
+            write_timeseries(result, folder / "timeseries.csv")
+        summary = {f"{c}/{p}": m.to_dict() for (c, p), (_, m) in runs.items()}
+        write_json(summary, stage / "summary.json")
+        _note_figures(stage, runs)
+        schedule = note_gain_schedule()
+        zero = schedule.lambdas(np.zeros(1), np.zeros(1))
+        claims = evaluate_claims(runs, (float(zero[0][0]), float(zero[1][0])))
+        study = _sensitivity(show) if sensitivity else []
+        _write_report(stage / "report.md", claims, runs, study)
     return claims
 
 

@@ -1,7 +1,9 @@
 """Writing a run to disk: ``metrics.json`` and ``timeseries.csv``, never half-written.
 
 Every file is written to a temporary file in its destination folder and renamed into
-place, so an interrupted run leaves either the old file or the new one.
+place, so an interrupted run leaves either the old file or the new one; an output folder
+is built beside its destination and renamed into place whole
+(:func:`staged_output_dir`), so it is never a mixture of two runs or a part of one.
 """
 
 from __future__ import annotations
@@ -55,20 +57,45 @@ def check_output_dir(out: Path, overwrite: bool) -> None:
         raise ExportError(f"{out} exists and is not empty; choose another --out or --overwrite")
 
 
-def prepare_output_dir(out: Path, overwrite: bool) -> None:
-    """Create an empty ``out``: :func:`check_output_dir`, then remove what was there.
+@contextlib.contextmanager
+def staged_output_dir(out: Path, overwrite: bool) -> Iterator[Path]:
+    """Yield an empty staging folder beside ``out``; on success it becomes ``out`` whole.
+
+    Everything a command writes goes into the staging folder (a hidden
+    ``.NAME.*.partial`` beside ``out``); only when the block succeeds is it renamed onto
+    ``out`` (an existing ``out``, allowed by :func:`check_output_dir`, is moved aside
+    first and removed after). So ``out`` is at any moment either what it was before or
+    the complete new result, never a mixture or a part: a failure removes the staging
+    folder, and a process killed outright (SIGKILL) leaves at most the hidden staging
+    folder, which no later command reads.
 
     Raises:
-        ExportError: as :func:`check_output_dir`, or the folder cannot be created.
+        ExportError: as :func:`check_output_dir`, or the folders cannot be created or
+            renamed.
     """
-    check_output_dir(out, overwrite)
     out = Path(out)
-    if out.exists():
-        shutil.rmtree(out)
+    check_output_dir(out, overwrite)
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".partial"))
     except OSError as exc:
         raise ExportError(f"cannot create {out}: {exc}") from exc
+    try:
+        yield stage
+        check_output_dir(out, overwrite)  # nothing appeared there meanwhile
+        os.chmod(stage, 0o755)  # a result to share; mkdtemp creates folders 0700
+        old = None
+        if out.exists():
+            old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".old"))
+            os.replace(out, old / out.name)
+        os.replace(stage, out)
+        if old is not None:
+            shutil.rmtree(old)
+    except OSError as exc:
+        raise ExportError(f"cannot write {out}: {exc}") from exc
+    finally:
+        if stage.exists():
+            shutil.rmtree(stage)
 
 
 def write_json(data: Any, path: Path) -> None:

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from flexarm.cli import main
-from flexarm.errors import ScenarioError, TrajectoryError, UrdfError
+from flexarm.errors import ExportError, ScenarioError, TrajectoryError, UrdfError
 from flexarm.scenario import Scenario, builtin_names, load_scenario
 
 EXPECTED_COLUMNS = [
@@ -301,6 +301,31 @@ def test_existing_output_folder_is_refused_unless_overwrite(tmp_path, capsys):
     assert (out / "old.txt").exists()
     assert main([*args, "--overwrite"]) == 0
     assert not (out / "old.txt").exists() and (out / "metrics.json").exists()
+
+
+def test_a_failed_simulate_leaves_the_output_folder_as_it_was(tmp_path, capsys, monkeypatch):
+    """Outputs are staged beside --out and renamed into place only when all are written."""
+
+    def broken(result, path, title):
+        raise ExportError(f"cannot write {path}: disk full")
+
+    monkeypatch.setattr("flexarm.figures.plot_tracking", broken)  # after metrics and CSV
+    out = tmp_path / "run"
+    assert main(["simulate", "--duration", "0.5", "--out", str(out)]) == 2
+    assert "disk full" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []  # no folder, no staging folder left
+    out.mkdir()
+    (out / "old.txt").write_text("previous results")
+    assert main(["simulate", "--duration", "0.5", "--overwrite", "--out", str(out)]) == 2
+    assert [p.name for p in tmp_path.iterdir()] == ["run"]
+    assert [p.name for p in out.iterdir()] == ["old.txt"]  # the old results, untouched
+
+
+def test_output_folder_is_shared_readable(tmp_path):
+    out = tmp_path / "run"
+    assert main(["simulate", "--duration", "0.5", "--out", str(out)]) == 0
+    assert out.stat().st_mode & 0o777 == 0o755
+    assert {p.stat().st_mode & 0o777 for p in out.iterdir()} == {0o644}
 
 
 def test_output_path_that_is_a_file_is_refused(tmp_path, capsys):

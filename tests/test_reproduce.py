@@ -9,6 +9,7 @@ import pytest
 from flexarm.cli import main
 from flexarm.errors import ExportError
 from flexarm.reproduce import CONTROLLERS, PLANTS, reproduce
+from flexarm.results import write_timeseries
 
 
 @pytest.fixture(scope="module")
@@ -57,3 +58,21 @@ def test_existing_output_is_not_mixed(reproduction, capsys):
         reproduce(out, sensitivity=False)
     assert main(["reproduce", "--out", str(out), "--no-sensitivity"]) == 2
     assert "--overwrite" in capsys.readouterr().err
+
+
+def test_a_failed_reproduction_leaves_nothing(tmp_path, monkeypatch):
+    """The folder is built beside ``out`` and renamed only when complete."""
+    calls = []
+
+    def failing_on_the_second_run(result, path):
+        calls.append(path)
+        if len(calls) == 2:
+            raise ExportError(f"cannot write {path}: disk full")
+        write_timeseries(result, path)
+
+    monkeypatch.setattr("flexarm.reproduce.write_timeseries", failing_on_the_second_run)
+    out = tmp_path / "note"
+    with pytest.raises(ExportError, match="disk full"):
+        reproduce(out, sensitivity=False)
+    assert len(calls) == 2 and calls[0].parent.parent.name.endswith(".partial")
+    assert list(tmp_path.iterdir()) == []  # no out, no staging folder
