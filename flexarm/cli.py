@@ -129,6 +129,7 @@ def _parser() -> argparse.ArgumentParser:
 
     fz = sub.add_parser("fuzzy-export", help="write the note's fuzzy system and its surfaces")
     fz.add_argument("--out", type=Path, required=True, help="output folder")
+    fz.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     fz.set_defaults(run=_fuzzy_export)
 
     register_urdf(sub)
@@ -251,8 +252,11 @@ def _reproduce(args: argparse.Namespace) -> None:
 
 def _fuzzy_export(args: argparse.Namespace) -> None:
     from flexarm.fuzzy import note_gain_schedule, write_fuzzy_export
+    from flexarm.results import staged_output_dir
 
-    write_fuzzy_export(note_gain_schedule(), args.out)
+    # refused over an existing folder: it may hold a fuzzy.json the user has edited
+    with staged_output_dir(args.out, args.overwrite) as stage:
+        write_fuzzy_export(note_gain_schedule(), stage)
     print(f"fuzzy system, adaptation surface and curve -> {args.out}")
 
 

@@ -122,6 +122,17 @@ def test_fuzzy_export_is_the_definition_the_controller_runs(tmp_path):
     np.testing.assert_array_equal(loaded.lambdas(*e)[1], note.lambdas(*e)[1])
 
 
+def test_fuzzy_export_does_not_overwrite_an_edited_definition(tmp_path, capsys):
+    out = tmp_path / "fz"
+    assert main(["fuzzy-export", "--out", str(out)]) == 0
+    (out / "fuzzy.json").write_text("{}  # edited by hand")
+    assert main(["fuzzy-export", "--out", str(out)]) == 2
+    assert "exists and is not empty; choose another --out or --overwrite" in capsys.readouterr().err
+    assert (out / "fuzzy.json").read_text() == "{}  # edited by hand"
+    assert main(["fuzzy-export", "--out", str(out), "--overwrite"]) == 0
+    assert json.loads((out / "fuzzy.json").read_text())["format"]
+
+
 def test_scenario_may_use_an_exported_fuzzy_system(tmp_path):
     assert main(["fuzzy-export", "--out", str(tmp_path)]) == 0
     scenario = tmp_path / "s.toml"
