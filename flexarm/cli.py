@@ -95,7 +95,9 @@ def _parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="simulate one run and write its results")
     _run_options(sim)
     sim.add_argument("--out", type=Path, required=True, help="output folder")
-    sim.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    sim.add_argument(
+        "--overwrite", action="store_true", help="replace an existing --out (and --html)"
+    )
     sim.add_argument(
         "--html",
         type=Path,
@@ -114,6 +116,7 @@ def _parser() -> argparse.ArgumentParser:
         metavar="FILE.html",
         help="the self-contained HTML file (docs/animation.md)",
     )
+    ani.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     _animation_options(ani)
     ani.set_defaults(run=_animate)
 
@@ -206,7 +209,10 @@ def _write_animation(
 
 
 def _animate(args: argparse.Namespace) -> None:
+    from flexarm.results import check_output_file
+
     scenario = _scenario(args)
+    check_output_file(args.out, args.overwrite)  # before the run: fail fast
     result, _ = scenario.run()
     _write_animation(
         args, scenario, result, args.out, f"{result.controller} controller, {scenario.name} plant"
@@ -215,11 +221,19 @@ def _animate(args: argparse.Namespace) -> None:
 
 def _simulate(args: argparse.Namespace) -> None:
     from flexarm.figures import plot_tracking
-    from flexarm.results import check_output_dir, staged_output_dir, write_json, write_timeseries
+    from flexarm.results import (
+        check_output_dir,
+        check_output_file,
+        staged_output_dir,
+        write_json,
+        write_timeseries,
+    )
 
     scenario = _scenario(args)
     out: Path = args.out
     check_output_dir(out, args.overwrite)  # before the run: fail fast
+    if args.html is not None:
+        check_output_file(args.html, args.overwrite)
     result, metrics = scenario.run()
     title = f"{result.controller} controller, {scenario.name} plant"
     with staged_output_dir(out, args.overwrite) as stage:

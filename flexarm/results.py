@@ -57,6 +57,19 @@ def check_output_dir(out: Path, overwrite: bool) -> None:
         raise ExportError(f"{out} exists and is not empty; choose another --out or --overwrite")
 
 
+def check_output_file(path: Path, overwrite: bool) -> None:
+    """Refuse to replace an existing file without ``overwrite`` (no side effects).
+
+    Raises:
+        ExportError: ``path`` is a folder, or exists without ``overwrite``.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise ExportError(f"{path} is a folder; give a file name")
+    if path.exists() and not overwrite:
+        raise ExportError(f"{path} exists; choose another file or --overwrite")
+
+
 @contextlib.contextmanager
 def staged_output_dir(out: Path, overwrite: bool) -> Iterator[Path]:
     """Yield an empty staging folder beside ``out``; on success it becomes ``out`` whole.

@@ -321,6 +321,36 @@ def test_bad_arguments_raise_export_error_naming_the_file(short_run, arm, tmp_pa
     assert not target.exists()
 
 
+def test_cli_animate_refuses_to_replace_a_file_unless_overwrite(tmp_path, capsys):
+    from flexarm.cli import main
+
+    page = tmp_path / "run.html"
+    argv = ["animate", "--duration", "0.5", "--fps", "10", "--out", str(page)]
+    assert main(argv) == 0
+    assert "animation: 6 frames at 10 fps" in capsys.readouterr().out
+    first = page.read_bytes()
+    assert main(argv) == 2
+    assert capsys.readouterr().err == f"error: {page} exists; choose another file or --overwrite\n"
+    assert page.read_bytes() == first
+    assert main([*argv, "--overwrite"]) == 0
+    assert main(["animate", "--duration", "0.5", "--out", str(tmp_path)]) == 2
+    assert "is a folder; give a file name" in capsys.readouterr().err
+
+
+def test_cli_simulate_checks_its_html_before_the_run(tmp_path, capsys):
+    from flexarm.cli import main
+
+    page = tmp_path / "old.html"
+    page.write_text("an earlier animation")
+    out = tmp_path / "run"
+    assert main(["simulate", "--duration", "0.5", "--out", str(out), "--html", str(page)]) == 2
+    assert "old.html exists; choose another file or --overwrite" in capsys.readouterr().err
+    assert not out.exists() and page.read_text() == "an earlier animation"
+    argv = ["simulate", "--duration", "0.5", "--out", str(out), "--html", str(page), "--overwrite"]
+    assert main(argv) == 0
+    assert page.read_bytes().startswith(b"<!DOCTYPE html>") and (out / "metrics.json").exists()
+
+
 def test_unwritable_paths_raise_export_error(short_run, arm, tmp_path):
     (tmp_path / "a_file").write_text("")
     with pytest.raises(ExportError, match=r"cannot write .*a_file/x\.html"):
