@@ -82,6 +82,7 @@ def test_range_has_count_values_both_ends_included():
     ("joints.stiffness=normal:500:0", "STD must be > 0"),
     ("joints.stiffness=loguniform:0:10", "LOW must be > 0"),
     ("joints.stiffness=nan", "not a finite number"),
+    ("joints.stiffness=100:1000:100000000", "100000000 values; a sweep holds at most 100000"),
 ])
 def test_bad_vary_specs_are_errors(text, message):
     with pytest.raises(ScenarioError, match=message):
@@ -145,6 +146,13 @@ def test_design_mixups_are_preflight_errors():
         _spec("joints.stiffness=300", samples=5)
     with pytest.raises(ScenarioError, match="the 3 values are not distinct"):
         _spec("joints.stiffness=300:300:3")
+    # a design too large to hold is refused before it is built (it took minutes and GBs)
+    with pytest.raises(ScenarioError, match=r"the sweep has 2000000 runs \(1000 x 1000 points x "
+                                            r"2 controllers\); a sweep holds at most 100000"):
+        _spec("joints.stiffness=100:1000:1000", "reference.zeta=0.5:1.5:1000",
+              controllers=("fuzzy", "pd"))
+    with pytest.raises(ScenarioError, match=r"--samples must be in 1\.\.100000, got 1000000"):
+        _spec("joints.stiffness=uniform:100:1000", samples=1_000_000)
 
 
 def test_wrong_path_lists_the_valid_ones():

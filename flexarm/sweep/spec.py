@@ -58,6 +58,9 @@ NOTE_STIFFNESS = {500.0: "note: nominal, k = 500", 200.0: "note: uncertain, k = 
 
 #: Significant digits every swept value is rounded to (stable run ids).
 SIGNIFICANT_DIGITS = 12
+#: The most runs one sweep holds (its design is built in memory before anything runs:
+#: ~100 MB at this size). A larger study is several sweeps, in several folders.
+MAX_RUNS = 100_000
 
 # The numeric keys each trajectory kind reads (build_trajectory ignores the others).
 _TRAJECTORY_KEYS = {"square": ("side", "duration"), "circle": ("radius", "duration", "start_angle")}
@@ -70,7 +73,8 @@ _UNITS = {
         "Kd": "N·m·s/rad", "Kv": "N·m·s/rad", "adaptation_gain": "",
         "initial_estimate_scale": "", "stiffness": "N·m/rad", "null_damping": "N·m·s/rad",
     },
-    "simulation": {"duration": "s", "rtol": "", "atol": "", "sample_rate": "Hz"},
+    "simulation": {"duration": "s", "rtol": "", "atol": "", "sample_rate": "Hz",
+                   "min_step": "s", "singularity_margin": "1/rad"},
 }
 _NUMERIC_KINDS = ("number", "numbers")
 _BUILTIN_PREFIX = "builtin:"
@@ -117,6 +121,11 @@ class Grid:
     def __post_init__(self) -> None:
         if self.count < 1:
             raise ScenarioError(f"--vary {self.path}: the count must be >= 1, got {self.count}")
+        if self.count > MAX_RUNS:
+            raise ScenarioError(
+                f"--vary {self.path}: {self.count} values; a sweep holds at most {MAX_RUNS} "
+                "runs (split the study into several sweeps)"
+            )
         if self.count == 1 and self.start != self.stop:
             raise ScenarioError(
                 f"--vary {self.path}: a range of one value must have start = stop, got "
@@ -416,8 +425,18 @@ class SweepSpec:
             )
         if self.duration is not None and not (math.isfinite(self.duration) and self.duration > 0):
             raise ScenarioError(f"--duration must be > 0 s, got {self.duration}")
-        if self.samples is not None and self.samples < 1:
-            raise ScenarioError(f"--samples must be >= 1, got {self.samples}")
+        if self.samples is not None and not 1 <= self.samples <= MAX_RUNS:
+            raise ScenarioError(f"--samples must be in 1..{MAX_RUNS}, got {self.samples}")
+        if self.size > MAX_RUNS:
+            counts = " x ".join(
+                [str(v.count) for v in self.variations if isinstance(v, Grid) and v.count > 1]
+                if self.samples is None else [str(self.samples)]
+            )
+            raise ScenarioError(
+                f"the sweep has {self.size} runs ({counts} points x {len(self.controllers)} "
+                f"controller{'s' if len(self.controllers) > 1 else ''}); a sweep holds at "
+                f"most {MAX_RUNS} (split it into several)"
+            )
         paths = [v.path for v in self.variations]
         for path in paths:
             if paths.count(path) > 1:
