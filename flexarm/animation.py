@@ -67,6 +67,9 @@ _FOV_DEG = 75.0  # meshcat's default camera (THREE.PerspectiveCamera(75, ...))
 _MARGIN = 1.05  # bounding-sphere margin of the camera framing
 _ROOT = "flexarm"  # meshcat node holding the whole scene, shifted to centre it
 _TINY = 1e-9
+#: At ~0.7 kB per key frame (docs/animation.md) this is a 70 MB page, about what a
+#: browser still plays smoothly; the limit stops a mistyped fps from filling memory.
+MAX_FRAMES = 100_000
 
 
 @dataclass(frozen=True)
@@ -224,6 +227,12 @@ def _resample(
             raise ExportError(
                 f"{where}: result.{name} is not finite at t = {t[np.argmax(bad)]:g} s"
             )
+    frames = math.floor((t[-1] - t[0]) * fps / speed + 1e-9) + 1  # len(frame_times(...))
+    if frames > MAX_FRAMES:
+        raise ExportError(
+            f"{where}: {t[-1] - t[0]:g} s at fps = {fps:g} and speed = {speed:g} is {frames} "
+            f"key frames; at most {MAX_FRAMES} (lower fps or raise speed)"
+        )
     times = frame_times(t, fps, speed)
 
     def interp(arr: np.ndarray) -> np.ndarray:

@@ -151,9 +151,9 @@ def _run_options(parser: argparse.ArgumentParser) -> None:
         help="a built-in scenario of the note (default: nominal)",
     )
     source.add_argument("--scenario", type=Path, help="a scenario TOML file (docs/scenarios.md)")
-    parser.add_argument("--duration", type=float, help="simulated time [s] (default: one lap)")
-    parser.add_argument("--rtol", type=float, help="relative tolerance of the integrator")
-    parser.add_argument("--atol", type=float, help="absolute tolerance of the integrator")
+    parser.add_argument("--duration", type=_positive, help="simulated time [s] (default: one lap)")
+    parser.add_argument("--rtol", type=_positive, help="relative tolerance of the integrator")
+    parser.add_argument("--atol", type=_positive, help="absolute tolerance of the integrator")
 
 
 def _positive(text: str) -> float:

@@ -328,6 +328,11 @@ def builtin_names() -> tuple[str, ...]:
     return tuple(sorted(p.stem for p in folder.glob("*.toml")))
 
 
+#: A scenario is a few dozen lines; the cap keeps a wrong path (a log, a data file) from
+#: being read into memory whole.
+MAX_SCENARIO_BYTES = 1 << 20
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """A built-in scenario by name (``"nominal"``, ``"soft"``) or a TOML file by path.
 
@@ -339,10 +344,17 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         path = Path(str(resources.files("flexarm") / "scenarios" / f"{text_name}.toml"))
     else:
         path = Path(name_or_path)
+        if path.is_dir():
+            raise ScenarioError(f"{text_name!r} is a folder; give a scenario file (.toml)")
         if not path.is_file():
             raise ScenarioError(
                 f"no scenario file {text_name!r} and no built-in scenario of that name "
                 f"(built-in: {', '.join(builtin_names())})"
+            )
+        if path.stat().st_size > MAX_SCENARIO_BYTES:
+            raise ScenarioError(
+                f"{path}: {path.stat().st_size} bytes; scenario files are limited to "
+                f"{MAX_SCENARIO_BYTES} bytes"
             )
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))

@@ -47,6 +47,10 @@ DEFAULT_SAMPLE_RATE = 100.0  # Hz
 #: 5 million evaluations (150 s of wall time) for half a simulated second.
 DEFAULT_MIN_STEP = 1e-6  # s per evaluation
 _WINDOW = 10_000
+#: The most output samples of one run: with its observations (~1 kB each while the
+#: outputs are evaluated) a run of this size needs about 1 GB.
+MAX_SAMPLES = 1_000_000
+_RTOL_FLOOR = 100 * np.finfo(float).eps  # scipy raises a smaller rtol to this, warning
 _BLOW_UP = 1e6  # any state entry beyond this magnitude (rad, rad/s, m, m/s) is divergence
 _BLOW_UP_SQUARED = _BLOW_UP**2
 
@@ -153,6 +157,12 @@ def simulate(
     if duration is None:
         duration = trajectory.duration if trajectory is not None else 60.0
     _check_settings(duration, rtol, atol, sample_rate, min_step)
+    intervals = max(int(round(duration * sample_rate)), 1)  # so both ends are sampled
+    if intervals + 1 > MAX_SAMPLES:
+        raise SimulationError(
+            f"duration {duration:g} s at sample_rate {sample_rate:g} Hz is {intervals + 1} "
+            f"output samples; at most {MAX_SAMPLES} (lower sample_rate)"
+        )
     if trajectory is not None and trajectory.dim != m:
         raise SimulationError(
             f"the trajectory has {trajectory.dim} coordinates but the arm's task has {m} "
@@ -183,7 +193,6 @@ def simulate(
     obs0 = closed_loop.observe(0.0, x0_plant, reference.initial_state(desired(0.0)[0]))
     x0 = np.concatenate([x0_plant, obs0.y_ref, controller.initial_state(obs0)])
 
-    intervals = max(int(round(duration * sample_rate)), 1)  # so both ends are sampled
     samples = np.linspace(0.0, duration, intervals + 1)
     cuts = [0.0] + [b for b in desired.breakpoints if 0.0 < b < duration] + [duration]
     pieces_t, pieces_x = [], []
@@ -356,6 +365,11 @@ def _check_settings(
     ):
         if not (np.isfinite(value) and value > 0):
             raise SimulationError(f"{name} must be > 0{unit}, got {value}")
+    if rtol < _RTOL_FLOOR:
+        raise SimulationError(
+            f"rtol must be >= {_RTOL_FLOOR:.3g} (100 x machine epsilon, the least scipy's "
+            f"integrators resolve), got {rtol:g}"
+        )
 
 
 def _initial(value: np.ndarray | None, n: int, name: str) -> np.ndarray | None:

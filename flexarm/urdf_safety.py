@@ -173,6 +173,8 @@ def read_urdf(path: str | Path) -> UrdfDocument:
             DTD, or fails a structural, numeric or inertia check; the message names it.
     """
     path = Path(path)
+    if path.is_dir():
+        raise UrdfError(f"{str(path)!r} is a folder; give a URDF file")
     if not path.is_file():
         raise UrdfError(f"URDF file not found: {str(path)!r}")
     size = path.stat().st_size

@@ -321,6 +321,14 @@ def test_bad_arguments_raise_export_error_naming_the_file(short_run, arm, tmp_pa
     assert not target.exists()
 
 
+def test_absurd_frame_counts_are_refused_before_anything_is_built(short_run, arm, tmp_path):
+    target = tmp_path / "x.html"
+    with pytest.raises(ExportError, match=r"3 s at fps = 1e\+06 and speed = 1 is 3000001 key "
+                                          r"frames; at most 100000 \(lower fps or raise speed"):
+        write_html(short_run, arm, target, fps=1e6)
+    assert not target.exists()
+
+
 def test_cli_animate_refuses_to_replace_a_file_unless_overwrite(tmp_path, capsys):
     from flexarm.cli import main
 

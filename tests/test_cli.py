@@ -215,9 +215,23 @@ def test_missing_scenario_file(capsys, tmp_path):
     assert "no scenario file" in capsys.readouterr().err
 
 
+def test_scenario_that_is_a_folder_or_huge(capsys, tmp_path):
+    with pytest.raises(ScenarioError, match="is a folder; give a scenario file"):
+        load_scenario(tmp_path)
+    huge = tmp_path / "log.toml"
+    huge.write_text("# " + "x" * (1 << 20) + "\n")
+    with pytest.raises(ScenarioError, match=r"log\.toml: 1048579 bytes; scenario files are "
+                                            r"limited to 1048576 bytes"):
+        load_scenario(huge)
+    folder = tmp_path / "arm.toml"
+    folder.write_text(f'[arm]\nurdf = "{tmp_path}"\n')
+    with pytest.raises(UrdfError, match="is a folder; give a URDF file"):
+        load_scenario(folder).build_plant()
+
+
 def test_negative_tolerance_is_a_usage_error(tmp_path, capsys):
     assert main(["simulate", "--rtol", "-1", "--out", str(tmp_path)]) == 2
-    assert "simulation.rtol must be > 0" in capsys.readouterr().err
+    assert "argument --rtol: must be a number > 0, got '-1'" in capsys.readouterr().err
 
 
 def test_scenario_mapping_validation():
@@ -230,7 +244,11 @@ BAD_ARGUMENTS = [
     (["simulate"], "flexarm simulate: the following arguments are required: --out"),
     (["simulate", "--out", "o", "--fps", "-1"], "argument --fps: must be a number > 0, got '-1'"),
     (["simulate", "--out", "o", "--speed", "nan"], "argument --speed: must be a number > 0"),
-    (["simulate", "--out", "o", "--duration", "abc"], "argument --duration: invalid float value"),
+    (["simulate", "--out", "o", "--duration", "abc"],
+     "argument --duration: must be a number > 0, got 'abc'"),
+    (["simulate", "--out", "o", "--duration", "inf"],
+     "argument --duration: must be a number > 0, got 'inf'"),
+    (["animate", "--out", "o.html", "--atol", "0"], "argument --atol: must be a number > 0"),
     (["simulate", "--out", "o", "--plant", "moon"], "argument --plant: invalid choice: 'moon'"),
     (["simulate", "--out", "o", "--controller", "lqr"], "argument --controller: invalid choice"),
     (["simulate", "--out", "o", "--plant", "soft", "--scenario", "s.toml"],

@@ -116,6 +116,9 @@ def test_min_step_is_the_collapse_threshold(nominal):
         ({"duration": 0.0}, "duration must be > 0 s, got 0"),
         ({"min_step": -1e-6}, "min_step must be > 0 s, got -1e-06"),
         ({"rtol": -1e-6}, "rtol must be > 0"),
+        ({"rtol": 1e-300}, r"rtol must be >= 2.22e-14 \(100 x machine epsilon"),
+        ({"duration": 1e5}, "duration 100000 s at sample_rate 100 Hz is 10000001 output "
+                            "samples; at most 1000000"),
         ({"atol": float("nan")}, "atol must be > 0"),
         ({"q0": [0.0, 1.0, 2.0]}, r"q0 must be 2 finite numbers, got \[0.0, 1.0, 2.0\]"),
         ({"dqm0": [0.0, float("inf")]}, "dqm0 must be 2 finite numbers"),
