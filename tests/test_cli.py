@@ -223,6 +223,10 @@ def test_scenario_that_is_a_folder_or_huge(capsys, tmp_path):
     with pytest.raises(ScenarioError, match=r"log\.toml: 1048579 bytes; scenario files are "
                                             r"limited to 1048576 bytes"):
         load_scenario(huge)
+    deep = tmp_path / "deep.toml"
+    deep.write_text("a = " + "[" * 200_000 + "\n")  # tomllib raised RecursionError
+    with pytest.raises(ScenarioError, match=r"deep\.toml: invalid TOML: it nests too deeply"):
+        load_scenario(deep)
     folder = tmp_path / "arm.toml"
     folder.write_text(f'[arm]\nurdf = "{tmp_path}"\n')
     with pytest.raises(UrdfError, match="is a folder; give a URDF file"):

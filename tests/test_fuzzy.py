@@ -496,6 +496,18 @@ def test_unreadable_exports_and_bad_targets(tmp_path):
         adaptation_surface(NOTE, 1)
 
 
+def test_hostile_exports_are_fuzzy_errors(tmp_path):
+    """Deep nesting made json's decoder raise RecursionError; a huge file is not read."""
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 200_000)
+    with pytest.raises(FuzzyError, match="deep.json': it nests too deeply"):
+        load_fuzzy_export(deep)
+    huge = tmp_path / "huge.json"
+    huge.write_text(" " * (1 << 20) + "{}")
+    with pytest.raises(FuzzyError, match=r"huge.json': 1048578 bytes; the limit is 1048576"):
+        load_fuzzy_export(huge)
+
+
 # -- no input breaks it ----------------------------------------------------------------------------
 
 ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True)

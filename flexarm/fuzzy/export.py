@@ -158,6 +158,10 @@ def schedule_to_dict(schedule: FuzzyGainSchedule) -> dict[str, Any]:
     return doc
 
 
+#: The note's fuzzy.json is 28 kB; a file far larger is not a fuzzy system.
+MAX_EXPORT_BYTES = 1 << 20
+
+
 def load_fuzzy_export(path: str | os.PathLike[str]) -> FuzzyGainSchedule:
     """Read a ``fuzzy.json`` back into the schedule it describes, validating it all.
 
@@ -176,9 +180,15 @@ def load_fuzzy_export(path: str | os.PathLike[str]) -> FuzzyGainSchedule:
     """
     p = Path(path)
     try:
+        size = p.stat().st_size
+        if size > MAX_EXPORT_BYTES:
+            raise FuzzyError(f"fuzzy export '{p}': {size} bytes; the limit is "
+                             f"{MAX_EXPORT_BYTES} bytes (the note's system is 28 kB)")
         doc = json.loads(p.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise FuzzyError(f"cannot read fuzzy export '{p}': {exc}") from exc
+    except RecursionError:  # json's decoder recurses once per nested [ or {
+        raise FuzzyError(f"cannot read fuzzy export '{p}': it nests too deeply") from None
     try:
         return schedule_from_dict(doc)
     except FuzzyError as exc:
