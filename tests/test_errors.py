@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 import flexarm.errors as errors
@@ -99,3 +99,62 @@ def test_per_joint_gains_must_fit_the_arm():
     scenario = Scenario({"controller": {"kind": "spong", "Lambda": [1.0, 1.0, 1.0]}})
     with pytest.raises(ControllerError, match="Lambda"):
         scenario.build_controller().bind(scenario.build_plant(), None)
+
+
+# -- the command line: any argument list gives one error line, never a traceback --------------
+
+BAD_TOML = "[joints]\nstiffness = -1.0\n"
+NUMBERS = ["0.05", "2", "-1", "0", "nan", "inf", "1e400", "abc", ""]
+RUN = {"--controller": ["fuzzy", "pd", "passive", "lqr"], "--plant": ["nominal", "soft", "moon"],
+       "--scenario": ["{bad}", "{missing}", "{tmp}", "{good}"], "--duration": NUMBERS,
+       "--rtol": NUMBERS, "--atol": NUMBERS}
+COMMANDS = {
+    "simulate": (["--out", "{tmp}/run"], {**RUN, "--html": ["{tmp}/a.html", "{tmp}"],
+                                           "--overwrite": [], "--fps": NUMBERS}),
+    "animate": (["--out", "{tmp}/a.html"], {**RUN, "--fps": NUMBERS, "--speed": NUMBERS}),
+    "fuzzy-export": (["--out", "{tmp}/fz"], {"--overwrite": []}),
+    "urdf show": (["{urdf}"], {"--json": [], "--end-effector": ["link2", "nope"]}),
+    "urdf edit": (["{urdf}", "{tmp}/e.urdf"],
+                  {"--set": ["link2.mass=2", "link2.mass=-1", "link2.mass", "nope.mass=1",
+                             "link1.length=3", "link1.width=1"], "--overwrite": []}),
+    "sweep-report": (["{tmp}"], {"--metric": ["overshoot_m", "nope"]}),
+}
+
+
+@settings(max_examples=80, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_cli_fuzz(data):
+    """Good and bad options of every command (short runs): exit 0, or one ``error:`` line
+    naming no unexpected exception, exit 1 (runtime) or 2 (input)."""
+    import contextlib
+    import io
+    import tempfile
+    from pathlib import Path
+
+    from flexarm import shipped_urdf
+    from flexarm.cli import main
+
+    command = data.draw(st.sampled_from(sorted(COMMANDS)))
+    required, options = COMMANDS[command]
+    argv = command.split() + list(required)
+    for option in data.draw(st.lists(st.sampled_from(sorted(options)), max_size=4)):
+        values = options[option]
+        argv += [option] + ([data.draw(st.sampled_from(values))] if values else [])
+    if command in ("simulate", "animate") and "--duration" not in argv:
+        argv += ["--duration", "0.05"]  # keep the runs that do start short
+    with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "bad.toml").write_text(BAD_TOML)
+        (Path(tmp) / "good.toml").write_text("[joints]\nstiffness = 300.0\n")
+        places = {"{bad}": f"{tmp}/bad.toml", "{missing}": f"{tmp}/no.toml",
+                  "{good}": f"{tmp}/good.toml", "{urdf}": str(shipped_urdf())}
+        argv = [places.get(a, a).replace("{tmp}", tmp) for a in argv]
+        err, out = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+            code = main(argv)
+    event(f"{command}: exit {code}")
+    assert code in (0, 1, 2), argv
+    if code:
+        lines = err.getvalue().strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: "), (argv, err.getvalue())
+        assert "unexpected" not in lines[0], (argv, lines[0])
