@@ -101,7 +101,12 @@ def staged_output_dir(out: Path, overwrite: bool) -> Iterator[Path]:
         if out.exists():
             old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".old"))
             os.replace(out, old / out.name)
-        os.replace(stage, out)
+        try:
+            os.replace(stage, out)
+        except OSError:
+            if old is not None:
+                os.replace(old / out.name, out)  # the previous results go back
+            raise
         if old is not None:
             shutil.rmtree(old)
     except OSError as exc:
