@@ -286,12 +286,21 @@ def load_arm(
             raise UrdfError(f"package_dirs: {str(folder)!r} is not a folder")
     doc = read_urdf(path)
     locked = _locked(doc, locked_joints)
-    for name in doc.joints:
+    for name, joint in doc.joints.items():
         kind = doc.joint_type(name)
         if kind not in ARM_JOINT_TYPES and name not in locked:
             raise UrdfError(
                 f"{path}: joint {name!r} is {kind}; only revolute, continuous and fixed "
                 "joints are supported (freeze others with locked_joints=)"
+            )
+        mimic = joint.find("mimic")
+        if mimic is not None and kind != "fixed" and name not in locked:
+            # urdfdom reads <mimic> but Pinocchio's default model ignores it: the joint
+            # would silently become a free one
+            raise UrdfError(
+                f"{path}: joint {name!r} mimics joint {mimic.get('joint')!r}; flexarm drives "
+                "every joint by its own motor through its own spring, so a coupled joint "
+                f"cannot be modelled (freeze it with locked_joints=[{name!r}])"
             )
     xml = _pinocchio_xml(doc, dirs, allow_outside)
     try:

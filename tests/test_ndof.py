@@ -298,6 +298,18 @@ def test_prismatic_joint_can_be_locked(tmp_path):
     np.testing.assert_allclose(tip, [2.0, 0.0, 0.25], atol=1e-12)  # slid 0.25 m along z
 
 
+def test_mimic_joint_is_refused_unless_locked(tmp_path):
+    """A <mimic> joint was loaded as a free joint with its own motor: wrong physics."""
+    text = chain_urdf([1.0, 1.0, 1.0], [1.0, 1.0, 1.0]).replace(
+        '<joint name="j3" type="revolute"><parent link="l2"/>',
+        '<joint name="j3" type="revolute"><parent link="l2"/><mimic joint="j2"/>')
+    with pytest.raises(UrdfError, match=r"joint 'j3' mimics joint 'j2'; flexarm drives every "
+                                        r"joint by its own motor.*locked_joints=\['j3'\]"):
+        load_arm(write(tmp_path, text))
+    arm = load_arm(write(tmp_path, text), locked_joints=["j3"])
+    assert arm.joint_names == ("j1", "j2")
+
+
 # ----------------------------------------------------------------------------- gravity
 
 
