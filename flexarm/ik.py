@@ -100,6 +100,22 @@ def reach_bound(arm: Arm) -> tuple[np.ndarray, float]:
     return centre, radius
 
 
+def task_rank(arm: Arm) -> int:
+    """Rank of the task Jacobian at generic configurations.
+
+    In how many independent directions the end effector can move at all: the task's
+    dimension for a full-rank arm, less where the joints cannot span the task (2 for a
+    planar arm in a tilted plane, whose task is 3-D: x, y, z). The largest rank over
+    three random configurations (fixed seed): a configuration of lower rank is singular,
+    and random ones are not, with probability one.
+    """
+    rng = np.random.default_rng(0)
+    return max(
+        int(np.linalg.matrix_rank(arm.jacobian(rng.uniform(-np.pi, np.pi, arm.nq))))
+        for _ in range(3)
+    )
+
+
 def check_reachable(
     arm: Arm,
     trajectory: Trajectory,
@@ -115,7 +131,9 @@ def check_reachable(
     seeded with the previous solution (so the arm follows one branch along the path;
     the default seed is tried again where that fails), and at each of those
     configurations the task Jacobian's smallest singular value must be at least
-    ``singularity_margin`` times the reach (:data:`SINGULARITY_MARGIN`). Reaching a point
+    ``singularity_margin`` times the reach (:data:`SINGULARITY_MARGIN`); for an arm that
+    spans fewer task directions than the task has (:func:`task_rank`), the smallest of
+    those it spans. Reaching a point
     does not prove a controller can track it, but a point no configuration reaches, or
     reaches only through a singular one, certainly cannot be tracked. For a redundant
     arm the singular values are those of the configurations inverse kinematics finds,
@@ -164,6 +182,13 @@ def check_reachable(
         )
     times = np.union1d(np.linspace(0.0, duration, samples), corners)
     points, _ = trajectory.sample(times)
+    rank = task_rank(arm)
+    which = (
+        "smallest singular value"
+        if rank == min(arm.task.dim, arm.nq)
+        else f"singular value {rank} (the arm moves its end effector in only {rank} of the "
+        f"task's {arm.task.dim} directions anywhere)"
+    )
     q = seed
     solutions = []
     for t, p in zip(times, points, strict=True):
@@ -175,12 +200,12 @@ def check_reachable(
             except TrajectoryError as exc:
                 raise TrajectoryError(f"the trajectory leaves the workspace at t = {t:.6g} s: "
                                       f"{exc}") from None
-        smallest = float(np.linalg.svd(arm.jacobian(q), compute_uv=False)[-1])
+        smallest = float(np.linalg.svd(arm.jacobian(q), compute_uv=False)[rank - 1])
         if smallest < singularity_margin * radius:
             raise TrajectoryError(
                 f"the trajectory passes near a singular configuration at t = {t:.6g} s: point "
                 f"{np.round(p, 6).tolist()} m needs q = {np.round(q, 4).tolist()} rad, where "
-                f"the task Jacobian's smallest singular value is {smallest:.3g} m/rad, below "
+                f"the task Jacobian's {which} is {smallest:.3g} m/rad, below "
                 f"singularity_margin {singularity_margin:g} x the reach {radius:.6g} m "
                 f"(the arm is stretched out or folded there; keep the path away, or lower "
                 f"simulation.singularity_margin)"

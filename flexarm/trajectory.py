@@ -211,7 +211,7 @@ def _task_center(center: tuple[float, ...], plane: Plane | None, what: str) -> n
         expected = "[x, y] in m (or [x, y, z] with a plane)" if plane is None else (
             "[x, y, z] in m for a path in a plane"
         )
-        raise TrajectoryError(f"{what} center must be {expected}, got {list(np.ravel(c))}")
+        raise TrajectoryError(f"{what} center must be {expected}, got {np.ravel(c).tolist()}")
     return c
 
 

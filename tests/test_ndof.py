@@ -19,7 +19,7 @@ from flexarm import (
 )
 from flexarm.arm import EXAMPLE_ARMS, load_example_arm
 from flexarm.errors import TrajectoryError, UrdfError
-from flexarm.ik import check_reachable, reach_bound, solve_ik
+from flexarm.ik import check_reachable, reach_bound, solve_ik, task_rank
 from flexarm.trajectory import Circle, Plane
 
 TINY = 1e-6  # kg·m²: rotational inertia of the point-mass URDFs
@@ -477,6 +477,22 @@ def test_circle_through_the_base_is_flagged_as_folded(arm):
     assert 4.8 < t < 5.0 and np.linalg.norm(point) < 0.09
     assert smallest == pytest.approx(two_link_smallest_singular_value(point), rel=2e-3)
     assert smallest == pytest.approx(np.linalg.norm(point), rel=2e-3)
+
+
+def test_tilted_planar_arm_is_checked_in_the_directions_it_spans(tmp_path):
+    """Joint axes along (0, 1, 1)/√2: a planar arm with a 3-D task, J of rank 2 everywhere.
+
+    Its third singular value is 0 at every configuration; the check measures the second,
+    so a square in the arm's plane passes and one that stretches the arm out does not.
+    """
+    arm = load_arm(write(tmp_path, chain_urdf([3.0, 3.0, 3.0], [1.5, 1.5, 1.5],
+                                              axis="0 0.70710678 0.70710678")))
+    assert arm.task.dim == 3 and task_rank(arm) == 2
+    plane = Plane((1.0, 0.0, 0.0), (0.0, 0.70710678, -0.70710678))
+    check_reachable(arm, square(4.0, (5.0, 0.0, 0.0), 20.0, plane))
+    with pytest.raises(TrajectoryError, match=r"singular value 2 \(the arm moves its end "
+                                              r"effector in only 2 of the task's 3 directions"):
+        check_reachable(arm, square(12.727, (0.0, 0.0, 0.0), 20.0, plane))
 
 
 def test_near_singular_path_stops_simulate_before_integrating(nominal):
