@@ -179,6 +179,22 @@ def test_wrong_path_lists_the_valid_ones():
     assert numeric_parameters(load_scenario("nominal"), "pd")["controller.kp"] == "N·m/rad"
 
 
+@pytest.mark.parametrize("argv, message", [
+    (["--scheduler", "foo"], "argument --scheduler: expected tcp://HOST:PORT, got 'foo' "
+                             "(missing port number"),
+    (["--scheduler", "http://host:80"], "(scheme tcp, tls, ws, wss or ucx)"),
+    (["--scheduler", "tcp://:8786"], "expected tcp://HOST:PORT, got 'tcp://:8786'"),
+    (["--workers", "0"], "argument --workers: must be an integer >= 1, got '0'"),
+    (["--workers", "two"], "argument --workers: must be an integer >= 1, got 'two'"),
+])
+def test_cluster_arguments_are_checked_before_anything_starts(tmp_path, capsys, argv, message):
+    out = tmp_path / "s"
+    assert main(["sweep", "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: flexarm sweep: ") and message in err and err.count("\n") == 1
+    assert not out.exists()
+
+
 def test_preflight_error_from_the_cli_creates_nothing(tmp_path, capsys):
     out = tmp_path / "never"
     assert main(["sweep", "--vary", "joints.stifness=1:2:2", "--out", str(out)]) == 2

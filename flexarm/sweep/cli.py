@@ -47,9 +47,9 @@ def register(subparsers: Any) -> None:
     sweep.add_argument("--duration", type=float, help="simulated time of every run [s]")
     sweep.add_argument("--out", type=Path, required=True, help="results folder (DIR)")
     where = sweep.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int,
+    where.add_argument("--workers", type=_at_least_one,
                        help="local worker processes (default: one per core)")
-    where.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+    where.add_argument("--scheduler", metavar="tcp://HOST:PORT", type=_scheduler_address,
                        help="run on an existing Dask cluster instead of a local one")
     sweep.add_argument("--retry-failed", action="store_true",
                        help="run again the runs stored as failed")
@@ -69,6 +69,38 @@ def register(subparsers: Any) -> None:
                              "rms_path_error_m; any key of metrics.json)")
     report.add_argument("--out", type=Path, help="where to write (default: DIR/report)")
     report.set_defaults(run=_report)
+
+
+def _at_least_one(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
+def _scheduler_address(text: str) -> str:
+    """A Dask scheduler address, checked before a folder is made or a client started.
+
+    (A malformed one used to fail inside ``distributed.Client``, whose finaliser then
+    waited 40 s and printed a traceback.)
+    """
+    try:
+        from distributed.comm import registry
+        from distributed.comm.addressing import parse_address, parse_host_port
+    except ImportError:  # open_cluster names the missing extra
+        return text
+    expected = f"expected tcp://HOST:PORT, got {text!r}"
+    try:
+        scheme, location = parse_address(text, strict=False)
+        host, port = parse_host_port(location)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{expected} ({exc})") from None
+    if scheme not in registry.backends or scheme == "inproc" or not host or not 0 < port < 65536:
+        raise argparse.ArgumentTypeError(f"{expected} (scheme tcp, tls, ws, wss or ucx)")
+    return text
 
 
 def _controllers(text: str | None, scenario: Any) -> tuple[str, ...]:
