@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
+import time
 
 import pytest
 
@@ -76,3 +80,27 @@ def test_a_failed_reproduction_leaves_nothing(tmp_path, monkeypatch):
         reproduce(out, sensitivity=False)
     assert len(calls) == 2 and calls[0].parent.parent.name.endswith(".partial")
     assert list(tmp_path.iterdir()) == []  # no out, no staging folder
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGKILL])
+def test_an_interrupted_reproduction_leaves_no_output_folder(tmp_path, signum):
+    """Ctrl-C: exit 130, nothing left. kill -9: no `out` either, only the hidden stage."""
+    out = tmp_path / "note"
+    proc = subprocess.Popen([sys.executable, "-m", "flexarm.cli", "reproduce", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not any(tmp_path.glob(".note.*.partial/*/timeseries.csv")):  # mid-way
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+            time.sleep(0.05)
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert not out.exists()
+    if signum == signal.SIGINT:
+        assert proc.returncode == 130 and err.rstrip().endswith("error: interrupted")
+        assert "Traceback" not in err
+        assert list(tmp_path.iterdir()) == []
+    else:
+        assert [p.name.endswith(".partial") for p in tmp_path.iterdir()] == [True]
