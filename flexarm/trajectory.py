@@ -24,6 +24,35 @@ import numpy as np
 
 from flexarm.errors import TrajectoryError
 
+#: Largest magnitude of a coordinate [m], length [m] or duration [s]: far beyond any arm
+#: (the URDF reader caps its numbers alike), and small enough that no product overflows.
+LIMIT = 1e9
+
+
+def _bounded(value: float | np.ndarray, what: str, unit: str) -> None:
+    """A TrajectoryError if any entry of ``value`` exceeds :data:`LIMIT` in magnitude."""
+    if np.any(np.abs(value) > LIMIT):
+        raise TrajectoryError(f"{what} must be at most {LIMIT:g} {unit} in magnitude, "
+                              f"got {np.ravel(value).tolist()}")
+
+
+def _number(value: object, what: str) -> float:
+    """``value`` as a float; a TrajectoryError naming it if it is not one number."""
+    if isinstance(value, bool | str | bytes):
+        raise TrajectoryError(f"{what} must be a number, got {value!r}")
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise TrajectoryError(f"{what} must be a number, got {value!r}") from None
+
+
+def _numbers(value: object, what: str) -> np.ndarray:
+    """``value`` as a float array; a TrajectoryError naming it if it is not numbers."""
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TrajectoryError(f"{what} must be numbers, got {value!r}") from None
+
 
 class Trajectory(Protocol):
     """What the simulator, the controllers and the metrics need from a trajectory."""
@@ -72,13 +101,17 @@ class Polyline:
     _time_list: list[float] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        pts = np.asarray(self.points, dtype=float)
+        pts = _numbers(self.points, "points")
         if pts.ndim != 2 or pts.shape[0] < 2 or pts.shape[1] < 1:
             raise TrajectoryError(f"points must have shape (K >= 2, m), got {pts.shape}")
         if not np.all(np.isfinite(pts)):
             raise TrajectoryError("points must be finite")
-        if not (np.isfinite(self.duration) and self.duration > 0):
+        _bounded(pts, "points", "m")
+        duration = _number(self.duration, "duration")
+        if not (np.isfinite(duration) and duration > 0):
             raise TrajectoryError(f"duration must be > 0 s, got {self.duration}")
+        _bounded(duration, "duration", "s")
+        object.__setattr__(self, "duration", duration)
         lengths = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         if np.any(lengths == 0):
             k = int(np.flatnonzero(lengths == 0)[0])
@@ -159,17 +192,20 @@ class Plane:
     v: tuple[float, float, float] = (0.0, 1.0, 0.0)
 
     def __post_init__(self) -> None:
-        u = np.asarray(self.u, dtype=float)
-        v = np.asarray(self.v, dtype=float)
+        u = _numbers(self.u, "plane axis u")
+        v = _numbers(self.v, "plane axis v")
         if u.shape != (3,) or v.shape != (3,) or not np.all(np.isfinite(np.r_[u, v])):
             raise TrajectoryError(
                 f"plane axes must be two finite 3-vectors, got u = {self.u}, v = {self.v}"
             )
-        if np.linalg.norm(u) < 1e-12:
+        # directions only: each scaled to max |entry| = 1 first, so no norm overflows
+        if np.max(np.abs(u)) < 1e-12:
             raise TrajectoryError(f"plane axis u must be non-zero, got {self.u}")
+        u = u / np.max(np.abs(u))
+        v = v / max(float(np.max(np.abs(v))), 1e-300)
         u = u / np.linalg.norm(u)
         v = v - (v @ u) * u
-        if np.linalg.norm(v) < 1e-9 * max(1.0, float(np.linalg.norm(self.v))):
+        if np.linalg.norm(v) < 1e-9:
             raise TrajectoryError(
                 f"plane axes must not be parallel, got u = {self.u}, v = {self.v}"
             )
@@ -184,9 +220,10 @@ class Plane:
         Args:
             normal: n [-], non-zero; paths run counter-clockwise about it.
         """
-        n = np.asarray(normal, dtype=float)
-        if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) < 1e-12:
+        n = _numbers(normal, "plane normal")
+        if n.shape != (3,) or not np.all(np.isfinite(n)) or np.max(np.abs(n)) < 1e-12:
             raise TrajectoryError(f"plane normal must be a non-zero 3-vector, got {normal}")
+        n = n / np.max(np.abs(n))  # a direction: scaled first, so its norm cannot overflow
         n = n / np.linalg.norm(n)
         ref = np.eye(3)[0] if abs(n[0]) < 0.9 else np.eye(3)[1]
         u = ref - (ref @ n) * n
@@ -205,13 +242,14 @@ class Plane:
 
 def _task_center(center: tuple[float, ...], plane: Plane | None, what: str) -> np.ndarray:
     """The centre as an array: [x, y] for a planar path, [x, y, z] with a plane."""
-    c = np.asarray(center, dtype=float)
+    c = _numbers(center, f"{what} center")
     size = 2 if plane is None else 3
     if c.shape != (size,) or not np.all(np.isfinite(c)):
         expected = "[x, y] in m (or [x, y, z] with a plane)" if plane is None else (
             "[x, y, z] in m for a path in a plane"
         )
         raise TrajectoryError(f"{what} center must be {expected}, got {np.ravel(c).tolist()}")
+    _bounded(c, f"{what} center", "m")
     return c
 
 
@@ -231,8 +269,9 @@ def square(
         plane: the plane of a square in 3-D (``Plane()`` is the horizontal x-y plane);
             corners at centre + (±h) u + (±h) v. None: a planar (2-D) square.
     """
-    if not (np.isfinite(side) and side > 0):
+    if not (np.isfinite(_number(side, "square side")) and side > 0):
         raise TrajectoryError(f"square side must be > 0 m, got {side}")
+    _bounded(side, "square side", "m")
     h = side / 2.0
     c = _task_center(center, plane, "square")
     corners = np.array([[h, -h], [h, h], [-h, h], [-h, -h], [h, -h]])
@@ -261,12 +300,17 @@ class Circle:
     plane: Plane | None = None
 
     def __post_init__(self) -> None:
+        for name in ("radius", "duration", "start_angle"):
+            object.__setattr__(self, name, _number(getattr(self, name), f"circle {name}"))
         if not (np.isfinite(self.radius) and self.radius > 0):
             raise TrajectoryError(f"circle radius must be > 0 m, got {self.radius}")
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise TrajectoryError(f"duration must be > 0 s, got {self.duration}")
         if not np.isfinite(self.start_angle):
             raise TrajectoryError(f"circle start_angle must be finite, got {self.start_angle}")
+        _bounded(self.radius, "circle radius", "m")
+        _bounded(self.duration, "duration", "s")
+        _bounded(self.start_angle, "circle start_angle", "rad")
         _task_center(self.center, self.plane, "circle")
 
     @property

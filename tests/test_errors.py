@@ -158,3 +158,54 @@ def test_cli_fuzz(data):
         lines = err.getvalue().strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error: "), (argv, err.getvalue())
         assert "unexpected" not in lines[0], (argv, lines[0])
+
+
+# -- the constructors: any numbers give an object or the area's error --------------------------
+
+NUMBER = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-5, 5),
+                   st.just(0.0))
+POINT = st.one_of(st.tuples(NUMBER, NUMBER), st.tuples(NUMBER, NUMBER, NUMBER), st.tuples(NUMBER))
+GAINS = st.one_of(NUMBER, st.tuples(NUMBER, NUMBER), st.tuples(NUMBER, NUMBER, NUMBER))
+
+
+def _constructors():
+    from flexarm import (
+        FuzzyAdaptiveController,
+        LinearJoints,
+        NonlinearJoints,
+        PDController,
+        ReferenceModel,
+        SpongController,
+    )
+    from flexarm.errors import (
+        ControllerError,
+        JointModelError,
+        TrajectoryError,
+    )
+    from flexarm.trajectory import Circle, Plane, Polyline, square
+
+    return [
+        (lambda a, b, c, p: square(a, p, b), TrajectoryError),
+        (lambda a, b, c, p: Circle(a, p, b, c), TrajectoryError),
+        (lambda a, b, c, p: Polyline([p, (a, b)], c), TrajectoryError),
+        (lambda a, b, c, p: Plane(p, (a, b, c)), TrajectoryError),
+        (lambda a, b, c, p: LinearJoints(a, b).for_joints(2), JointModelError),
+        (lambda a, b, c, p: NonlinearJoints(a, cubic_stiffness=b, coulomb_friction=c)
+         .for_joints(2), JointModelError),
+        (lambda a, b, c, p: PDController(kp=a, kd=p), ControllerError),
+        (lambda a, b, c, p: SpongController(Lambda=a, Kd=b, Kv=p), ControllerError),
+        (lambda a, b, c, p: FuzzyAdaptiveController(fast_gain=p, null_damping=a),
+         ControllerError),
+        (lambda a, b, c, p: ReferenceModel(omega_n=a, zeta=b), ScenarioError),
+    ]
+
+
+@settings(max_examples=300, deadline=None, database=None)
+@given(st.integers(0, 9), NUMBER, NUMBER, GAINS, POINT)
+def test_constructors_fuzz(which, a, b, c, p):
+    """Trajectories, joint models, controllers, the reference model with any numbers."""
+    build, error = _constructors()[which]
+    try:
+        build(a, b, c, p)
+    except error as exc:
+        assert str(exc)
