@@ -57,7 +57,13 @@ import numpy as np
 import pinocchio as pin
 
 from flexarm.errors import UrdfError
-from flexarm.urdf_safety import UrdfDocument, inertia_tensor, parse_urdf, read_urdf
+from flexarm.urdf_safety import (
+    MAX_MAGNITUDE,
+    UrdfDocument,
+    inertia_tensor,
+    parse_urdf,
+    read_urdf,
+)
 
 #: Fields :func:`edit_urdf` can set, per link.
 EDITABLE_FIELDS = ("mass", "length")
@@ -436,9 +442,10 @@ def _parse_keys(doc: UrdfDocument, changes: Mapping[str, float]) -> dict[tuple[s
             number = float(value)
         except (TypeError, ValueError):
             number = float("nan")
-        if not (np.isfinite(number) and number > 0):
+        if not (np.isfinite(number) and 0 < number <= MAX_MAGNITUDE):
             unit = "kg" if field == "mass" else "m"
-            raise UrdfError(f"{key} must be a finite number > 0 {unit}, got {value!r}")
+            raise UrdfError(f"{key} must be a finite number > 0 {unit} and at most "
+                            f"{MAX_MAGNITUDE:g}, got {value!r}")
         parsed[(link, field)] = number
     return parsed
 

@@ -8,6 +8,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from flexarm import load_arm, shipped_urdf
 from flexarm.errors import FlexarmError, UrdfError
@@ -218,7 +220,10 @@ def test_edit_keeps_everything_it_did_not_change(tmp_path):
         ({"link9.mass": 1.0}, r"link9\.mass: no link named 'link9'; links are: base_link, link1"),
         ({"link1.width": 1.0},
          r"link1\.width: unknown field 'width'; editable fields: mass, length"),
-        ({"link1.mass": 0.0}, r"link1\.mass must be a finite number > 0 kg, got 0\.0"),
+        ({"link1.mass": 0.0}, r"link1\.mass must be a finite number > 0 kg and at most 1e\+09, "
+                              r"got 0\.0"),
+        ({"link1.length": 1e200}, r"link1\.length must be a finite number > 0 m and at most "
+                                  r"1e\+09, got 1e\+200"),  # its inertia overflowed
         ({"link1.length": -1.0}, r"link1\.length must be a finite number > 0 m"),
         ({"link1.mass": float("nan")}, r"link1\.mass must be a finite number > 0 kg"),
         ({"end_effector.mass": 1.0}, r"end_effector\.mass: the link has no <inertial>"),
@@ -322,3 +327,27 @@ def test_cli_set_syntax_errors(items, match):
 
 def test_dotted_link_names_split_at_the_last_dot():
     assert parse_changes(["arm.v2.link.mass=1.5"]) == {"arm.v2.link.mass": 1.5}
+
+
+@settings(max_examples=200, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.dictionaries(
+    st.sampled_from(["link1.mass", "link2.mass", "link1.length", "link2.length",
+                     "base_link.length", "end_effector.mass", "link1.width", "nope.mass"]),
+    st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-3, 3),
+              st.sampled_from(["2", "heavy", None])),
+    max_size=3))
+def test_edit_fuzz(tmp_path, changes):
+    """Any changes: a UrdfError and no file, or a URDF that loads as an arm or is refused
+    by load_arm with a UrdfError (a 1e-265 kg link makes M(q) singular)."""
+    out = tmp_path / "fuzz.urdf"
+    out.unlink(missing_ok=True)
+    try:
+        edit_urdf(shipped_urdf(), out, changes, overwrite=True)
+    except UrdfError as exc:
+        assert str(exc) and not out.exists()
+        return
+    try:
+        load_arm(out)
+    except UrdfError as exc:
+        assert str(exc)
