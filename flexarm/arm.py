@@ -29,6 +29,7 @@ import pinocchio as pin
 
 from flexarm.errors import UrdfError
 from flexarm.urdf_safety import UrdfDocument, read_urdf, resolve_mesh
+from flexarm.urdf_tools import edit_document
 
 #: The note's arm, with point masses at the distal link ends (MISSION.md, "Arm").
 DEFAULT_URDF = "two_link_planar.urdf"
@@ -246,6 +247,7 @@ def load_arm(
     package_dirs: Iterable[str | Path] = (),
     allow_outside: bool = False,
     locked_joints: Mapping[str, float] | Iterable[str] | None = None,
+    link_changes: Mapping[str, float] | None = None,
 ) -> Arm:
     """Load a serial revolute arm from a URDF into Pinocchio.
 
@@ -266,6 +268,10 @@ def load_arm(
         locked_joints: joints to freeze, by name, with Pinocchio's
             ``buildReducedModel``: a mapping name -> position [rad or m], or just names
             (held at 0). Use it for the fingers (prismatic) of a gripper.
+        link_changes: link masses and lengths to change before loading,
+            ``{"link2.mass": 2.0, "link1.length": 3.0}`` [kg, m], exactly as
+            ``flexarm urdf edit`` changes them (:func:`flexarm.urdf_tools.edit_document`;
+            lengths towards ``end_effector`` if it is a link); nothing is written.
 
     Returns:
         The arm.
@@ -276,7 +282,8 @@ def load_arm(
             actuated joints do not form one chain; a joint moves no mass; the
             end-effector frame does not exist (the message lists the frames that do) or
             does not move; a mesh path is a URL or outside the allowed folders; a
-            package directory does not exist; ``gravity`` is not a 3-vector.
+            package directory does not exist; ``gravity`` is not a 3-vector; a link
+            change names no link or field, or its value is not > 0.
     """
     g = _gravity_vector(gravity)
     path = shipped_urdf() if urdf is None else Path(urdf)
@@ -285,6 +292,9 @@ def load_arm(
         if not folder.is_dir():
             raise UrdfError(f"package_dirs: {str(folder)!r} is not a folder")
     doc = read_urdf(path)
+    if link_changes:
+        tip = end_effector if end_effector in doc.links else None
+        doc = edit_document(doc, link_changes, end_effector=tip)
     locked = _locked(doc, locked_joints)
     for name, joint in doc.joints.items():
         kind = doc.joint_type(name)

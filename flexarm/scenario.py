@@ -8,6 +8,7 @@ Every key is checked: unknown keys, wrong types, non-finite or out-of-range numb
 Schema (every section and key optional; defaults are the note's nominal experiment)::
 
     [arm]        urdf = "file.urdf", end_effector = "frame", gravity = false | true | [gx, gy, gz],
+                 links.LINK = { mass = kg, length = m } (changes to the URDF's links),
                  package_dirs = ["folder", ...], allow_outside = false, locked_joints = ["j", ...]
     [joints]     model = "linear" | "nonlinear", stiffness = 500.0, motor_inertia = 1.0, ...
     [trajectory] kind = "square", side = 12.6, center = [0, 0], duration = 60.0
@@ -46,6 +47,7 @@ from flexarm.plant import FlexibleJointArm
 from flexarm.reference import FORMS, ReferenceModel
 from flexarm.simulate import DEFAULT_ATOL, DEFAULT_MIN_STEP, DEFAULT_RTOL, DEFAULT_SAMPLE_RATE
 from flexarm.trajectory import Circle, Plane, Trajectory, square
+from flexarm.urdf_tools import EDITABLE_FIELDS
 
 if TYPE_CHECKING:
     from flexarm.metrics import Metrics
@@ -115,6 +117,7 @@ _SCHEMA: dict[str, dict[str, tuple[str, str]]] = {
         "package_dirs": ("strs", ""),
         "allow_outside": ("bool", ""),
         "locked_joints": ("strs", ""),
+        "links": ("links", ""),  # {LINK: {mass, length}}: flexarm.urdf_tools.edit_document
     },
     "joints": {"model": ("str", "")},  # plus the model's keys, JOINT_MODELS
     "trajectory": {
@@ -153,6 +156,7 @@ _KIND_TEXT = {
     "vector": "[x, y, z]",
     "gravity": "true, false or [gx, gy, gz] in m/s²",
     "strs": "a list of strings",
+    "links": "a table of links, each a table of mass [kg] and length [m]",
 }
 
 
@@ -224,6 +228,11 @@ class Scenario:
             package_dirs=[self.resolve(d) for d in arm_spec.get("package_dirs", [])],
             allow_outside=arm_spec.get("allow_outside", False),
             locked_joints=arm_spec.get("locked_joints"),
+            link_changes={
+                f"{link}.{name}": value
+                for link, fields in arm_spec.get("links", {}).items()
+                for name, value in fields.items()
+            },
         )
         values = dict(self.section("joints"))
         cls, _ = JOINT_MODELS[values.pop("model", "linear")]
@@ -423,6 +432,9 @@ def _is_number(value: Any) -> bool:
 
 def _check_value(dotted: str, kind: str, rule: str, value: Any, where: str) -> None:
     numbers: list[Any]
+    if kind == "links":
+        _check_links(dotted, value, where)
+        return
     if kind == "bool":
         ok, numbers = isinstance(value, bool), []
     elif kind == "str":
@@ -449,6 +461,25 @@ def _check_value(dotted: str, kind: str, rule: str, value: Any, where: str) -> N
             raise ScenarioError(f"{where}: {dotted} must be > 0, got {v}")
         if rule == "nonnegative" and not v >= 0:
             raise ScenarioError(f"{where}: {dotted} must be >= 0, got {v}")
+
+
+def _check_links(dotted: str, value: Any, where: str) -> None:
+    """``arm.links``: per link a table of ``mass`` and ``length``, each > 0.
+
+    The link names are checked against the URDF when the arm is built.
+    """
+    if not isinstance(value, Mapping):
+        raise ScenarioError(f"{where}: {dotted} must be {_KIND_TEXT['links']}, got {value!r}")
+    for link, fields in value.items():
+        if not isinstance(fields, Mapping):
+            raise ScenarioError(
+                f"{where}: {dotted}.{link} must be a table of mass and length, got {fields!r}"
+            )
+        for field_name, number in fields.items():
+            if field_name not in EDITABLE_FIELDS:
+                raise ScenarioError(f"{where}: unknown key {dotted}.{link}.{field_name}; "
+                                    f"allowed: {', '.join(EDITABLE_FIELDS)}")
+            _check_value(f"{dotted}.{link}.{field_name}", "number", "positive", number, where)
 
 
 def _check_choices(data: Mapping[str, Any], where: str) -> None:

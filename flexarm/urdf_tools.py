@@ -100,6 +100,25 @@ def _xyz(element: ET.Element | None, attr: str = "xyz") -> np.ndarray:
     return np.array([float(v) for v in element.attrib[attr].split()])
 
 
+def link_parameters(doc: UrdfDocument, end_effector: str | None = None) -> dict[str, float]:
+    """The parameters :func:`edit_urdf` can change, with their values in the file.
+
+    ``LINK.mass`` [kg] of every link with a positive mass and ``LINK.length`` [m] of
+    every link whose next joint (towards ``end_effector``, default :func:`default_tip`)
+    sits at a non-zero distance; for the note's arm link1 and link2 mass and length.
+    """
+    tip = _check_tip(doc, end_effector)
+    values: dict[str, float] = {}
+    for name, link in doc.links.items():
+        mass = link.find("inertial/mass")
+        if mass is not None and float(mass.get("value", "0")) > 0:
+            values[f"{name}.mass"] = float(mass.get("value", "0"))
+        length = link_length(doc, name, tip)
+        if length:
+            values[f"{name}.length"] = length
+    return values
+
+
 def link_length(doc: UrdfDocument, link: str, tip: str) -> float | None:
     """Length [m] of a link (module docstring), None if it has no next joint."""
     joint = next_joint(doc, link, tip)
@@ -315,14 +334,54 @@ def edit_urdf(
     """
     doc = read_urdf(in_path)
     out = Path(out_path)
-    if length_mode not in LENGTH_MODES:
-        raise UrdfError(
-            f"length_mode must be one of {', '.join(LENGTH_MODES)}, got {length_mode!r}"
-        )
     if out.exists() and not overwrite:
         raise UrdfError(f"{out} exists; pass overwrite=True (--overwrite) to replace it")
     if not out.parent.is_dir():
         raise UrdfError(f"{out}: the folder {out.parent} does not exist")
+    text, done = _edited_text(doc, changes, length_mode, end_effector)
+    _check_output(text, out, "nothing written")
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, out)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise UrdfError(f"{out}: cannot write: {exc}") from exc
+    return done
+
+
+def edit_document(
+    doc: UrdfDocument,
+    changes: Mapping[str, float],
+    *,
+    length_mode: str = "axial",
+    end_effector: str | None = None,
+) -> UrdfDocument:
+    """:func:`edit_urdf` in memory: the checked document with the changes applied.
+
+    It keeps ``doc.path``, so relative mesh paths still resolve against the original
+    file's folder (unlike a copy written elsewhere). A scenario's ``arm.links`` table
+    and sweeps over link parameters load arms this way.
+
+    Raises:
+        UrdfError: as :func:`edit_urdf`.
+    """
+    text, _ = _edited_text(doc, changes, length_mode, end_effector)
+    _check_output(text, doc.path, "not loaded")
+    return parse_urdf(text.encode("utf-8"), doc.path)
+
+
+def _edited_text(
+    doc: UrdfDocument,
+    changes: Mapping[str, float],
+    length_mode: str,
+    end_effector: str | None,
+) -> tuple[str, dict[str, tuple[float, float]]]:
+    """The document's text with the changes made, and ``{key: (old, new)}``."""
+    if length_mode not in LENGTH_MODES:
+        raise UrdfError(
+            f"length_mode must be one of {', '.join(LENGTH_MODES)}, got {length_mode!r}"
+        )
     tip = _check_tip(doc, end_effector)
     parsed = _parse_keys(doc, changes)
     edits = _Edits()
@@ -345,16 +404,7 @@ def edit_urdf(
             )
     note = "; ".join(f"{k} {old:.10g} -> {new:.10g}" for k, (old, new) in done.items())
     comment = f"<!-- edited by flexarm urdf edit ({length_mode} lengths): {note} -->"
-    text = edits.apply(doc, comment)
-    _check_output(text, out)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, out)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise UrdfError(f"{out}: cannot write: {exc}") from exc
-    return done
+    return edits.apply(doc, comment), done
 
 
 class _Edits:
@@ -578,16 +628,16 @@ def _scale_number(element: ET.Element, attr: str, s: float, edits: _Edits) -> No
         _set_numbers(element, attr, np.array([float(element.get(attr, "0")) * s]), edits)
 
 
-def _check_output(text: str, out: Path) -> None:
+def _check_output(text: str, out: Path, outcome: str) -> None:
     """The edited text passes the safety checks and Pinocchio parses it."""
     try:
         parse_urdf(text.encode("utf-8"), out)
     except UrdfError as exc:
-        raise UrdfError(f"the edited URDF would be invalid, nothing written: {exc}") from exc
+        raise UrdfError(f"the edited URDF would be invalid, {outcome}: {exc}") from exc
     try:
         pin.buildModelFromXML(text)
     except Exception as exc:  # urdfdom's errors surface as several exception types
-        raise UrdfError(f"{out}: Pinocchio cannot parse the edited URDF, nothing written: "
+        raise UrdfError(f"{out}: Pinocchio cannot parse the edited URDF, {outcome}: "
                         f"{exc}") from exc
 
 

@@ -191,6 +191,11 @@ BAD_SCENARIOS = [
      "controller.adaptive must be true"),
     ("joints = 5\n", ScenarioError, r"\[joints\] must be a table"),
     ("[joints\n", ScenarioError, "invalid TOML"),
+    ("[arm.links.link2]\nmass = -1.0\n", ScenarioError, "arm.links.link2.mass must be > 0"),
+    ("[arm.links.link2]\ncolour = 1\n", ScenarioError,
+     "unknown key arm.links.link2.colour; allowed: mass, length"),
+    ("[arm]\nlinks = 5\n", ScenarioError, "arm.links must be a table of links"),
+    ("[arm.links.link9]\nmass = 1.0\n", UrdfError, "link9.mass: no link named 'link9'"),
 ]
 
 

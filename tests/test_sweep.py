@@ -12,13 +12,14 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytest.importorskip("distributed")
 
 from flexarm.cli import main  # noqa: E402
 from flexarm.errors import ExportError, ScenarioError  # noqa: E402
-from flexarm.scenario import load_scenario  # noqa: E402
+from flexarm.scenario import Scenario, load_scenario  # noqa: E402
 from flexarm.sweep import (  # noqa: E402
     ClusterError,
     Distribution,
@@ -33,7 +34,8 @@ from flexarm.sweep import (  # noqa: E402
     timeseries_path,
 )
 from flexarm.sweep.runner import _folder_lock  # noqa: E402
-from flexarm.sweep.worker import execute_run  # noqa: E402
+from flexarm.sweep.spec import source_path  # noqa: E402
+from flexarm.sweep.worker import execute_run, payload  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 CLI = "import sys; from flexarm.cli import main; sys.exit(main(sys.argv[1:]))"
@@ -173,8 +175,12 @@ def test_wrong_path_lists_the_valid_ones():
         _spec("controller.kp=1000:3000:3", controllers=("fuzzy", "spong"))
     with pytest.raises(ScenarioError, match="of the pd controller, not of fuzzy"):
         _spec("controller.kp=1000:3000:3", controllers=("pd", "fuzzy"))
-    with pytest.raises(ScenarioError, match="need URDF editing"):
+    with pytest.raises(ScenarioError, match=r"arm\.link1\.mass: not a numeric parameter.*"
+                                            r"arm\.links\.link1\.mass, arm\.links\.link1\.length"):
         _spec("arm.link1.mass=1:2:2")
+    with pytest.raises(ScenarioError, match="arm.links.link9.mass: not a numeric parameter"):
+        _spec("arm.links.link9.mass=1:2:2")
+    assert check_path("arm.links.link2.mass", load_scenario("nominal"), ["fuzzy"]) == "kg"
     assert check_path("joints.coulomb_friction", load_scenario("nonlinear"), ["fuzzy"]) == "N·m"
     assert numeric_parameters(load_scenario("nominal"), "pd")["controller.kp"] == "N·m/rad"
 
@@ -206,6 +212,23 @@ def test_preflight_error_from_the_cli_creates_nothing(tmp_path, capsys):
 
 
 # --- the worker task and the store ----------------------------------------------------------
+
+
+def test_link_parameters_of_the_urdf_are_sweep_paths():
+    """A payload sweep: arm.links.link2.mass lands in [arm.links.link2] of each run, and
+    the worker's plant has that mass: M22 = m2 l2² + I_zz, the shipped 1e-6 kg·m² scaled
+    by m2 / 1.5075 kg (an edit keeps the density shape)."""
+    spec = _spec("arm.links.link2.mass=1:3:3", duration=1.0)
+    runs = spec.runs()
+    assert [r.scenario["arm"]["links"]["link2"]["mass"] for r in runs] == [1.0, 2.0, 3.0]
+    for run in runs:
+        plant = Scenario(run.scenario, source_path(run.source)).build_plant()
+        m2 = run.values["arm.links.link2.mass"]
+        M22 = plant.arm.mass_matrix(np.zeros(2))[1, 1]
+        assert M22 == pytest.approx(m2 * 4.5**2 + 1e-6 * m2 / 1.5075, rel=1e-12)
+    outcome = execute_run(payload(runs[2], keep_timeseries=False))
+    assert outcome["status"] == "done", outcome["error"]
+    assert len({r.id for r in runs}) == 3
 
 
 def test_worker_records_unexpected_exceptions_without_raising():

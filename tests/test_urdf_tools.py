@@ -110,6 +110,30 @@ def test_edited_point_mass_arm_matches_the_closed_form(tmp_path, rng):
         np.testing.assert_allclose(arm.forward_kinematics(q), tip, atol=1e-12)
 
 
+def test_link_changes_in_memory_equal_the_written_edit(tmp_path, rng):
+    """load_arm(link_changes=...) is the edited file without writing it; the UR5's
+    package:// meshes still resolve (the edited document keeps the original path)."""
+    changes = {"link2.mass": 2.0, "link1.length": 3.0}
+    edit_urdf(shipped_urdf(), tmp_path / "edited.urdf", changes)
+    written, in_memory = load_arm(tmp_path / "edited.urdf"), load_arm(link_changes=changes)
+    for q in random_q(rng):
+        np.testing.assert_array_equal(in_memory.mass_matrix(q), written.mass_matrix(q))
+        np.testing.assert_array_equal(in_memory.forward_kinematics(q),
+                                      written.forward_kinematics(q))
+    assert list(tmp_path.iterdir()) == [tmp_path / "edited.urdf"]
+    with pytest.raises(UrdfError, match="link9.mass: no link named 'link9'"):
+        load_arm(link_changes={"link9.mass": 1.0})
+    from flexarm.arm import EXAMPLE_ARMS, example_robot_data_dir
+
+    try:
+        share = example_robot_data_dir()
+    except UrdfError:
+        return  # the UR5 half needs example-robot-data (pip install flexarm[examples])
+    src = share / "example-robot-data" / "robots" / EXAMPLE_ARMS["ur5"][0]
+    ur5 = load_arm(src, "tool0", package_dirs=[share], link_changes={"forearm_link.length": 0.5})
+    assert ur5.urdf_xml.count(str(share)) > 0  # meshes resolved to absolute paths
+
+
 def test_edited_rod_arm_uniform_matches_the_rod_closed_form(tmp_path, rng):
     out = tmp_path / "rod.urdf"
     edit_urdf(shipped_urdf("two_link_planar_rod.urdf"), out, {"link2.length": 3.0,

@@ -41,9 +41,12 @@ from typing import Any
 
 import numpy as np
 
+from flexarm.arm import shipped_urdf
 from flexarm.errors import FlexarmError, ScenarioError
 from flexarm.joints import nonlinear as _nonlinear
 from flexarm.scenario import _SCHEMA, CONTROLLER_KINDS, CONTROLLERS, JOINT_MODELS, Scenario
+from flexarm.urdf_safety import read_urdf
+from flexarm.urdf_tools import link_parameters
 
 #: The distributions of the random design, with the meaning of their two numbers.
 DISTRIBUTIONS = {
@@ -247,7 +250,8 @@ def numeric_parameters(scenario: Scenario, controller: str) -> dict[str, str]:
     Derived from the scenario schema (:mod:`flexarm.scenario`): the keys of the
     scenario's joint model, those its trajectory kind reads, the reference model's, the
     controller kind's and the simulation's, whose values are a number or per-joint
-    numbers. ``arm.<link>.mass`` is not among them (it would need URDF editing).
+    numbers; and ``arm.links.LINK.mass`` and ``arm.links.LINK.length`` of the links of
+    the scenario's URDF that have them (:func:`flexarm.urdf_tools.link_parameters`).
     """
     joints = scenario.section("joints").get("model", "linear")
     trajectory = scenario.section("trajectory").get("kind", "square")
@@ -259,11 +263,17 @@ def numeric_parameters(scenario: Scenario, controller: str) -> dict[str, str]:
     if trajectory in _TRAJECTORY_KEYS:
         sections["trajectory"] = {k: v for k, v in sections["trajectory"].items()
                                   if k in _TRAJECTORY_KEYS[trajectory]}
+    arm = scenario.section("arm")
+    doc = read_urdf(scenario.resolve(arm["urdf"]) if "urdf" in arm else shipped_urdf())
+    tip = arm.get("end_effector") if arm.get("end_effector") in doc.links else None
     return {
         f"{section}.{key}": _UNITS.get(section, {}).get(key, "")
         for section, keys in sections.items()
         for key, (kind, _) in keys.items()
         if kind in _NUMERIC_KINDS
+    } | {
+        f"arm.links.{key}": "kg" if key.endswith(".mass") else "m"
+        for key in link_parameters(doc, tip)
     }
 
 
@@ -311,11 +321,8 @@ def check_path(path: str, scenario: Scenario, controllers: Sequence[str]) -> str
         f"{', '.join(p for p in per_controller[c] if p.startswith('controller.'))} ({c})"
         for c in controllers if any(p.startswith("controller.") for p in per_controller[c])
     )
-    hint = ""
-    if section == "arm":
-        hint = " (arm parameters such as arm.<link>.mass need URDF editing, not available yet)"
     raise ScenarioError(
-        f"--vary {path}: not a numeric parameter of {_describe(scenario)}{hint}; valid paths: "
+        f"--vary {path}: not a numeric parameter of {_describe(scenario)}; valid paths: "
         f"{', '.join(common)}" + (f"; controller gains: {own}" if own else "")
     )
 
@@ -512,9 +519,12 @@ class SweepSpec:
         for index, point in enumerate(self.points()):
             for c in self.controllers:
                 data = copy.deepcopy(bases[c])
-                for path, value in point:
-                    section, key = path.split(".", 1)
-                    data.setdefault(section, {})[key] = value
+                for path, value in point:  # arm.links.LINK.mass is two tables deeper
+                    *tables, key = path.split(".")
+                    node = data
+                    for name in tables:
+                        node = node.setdefault(name, {})
+                    node[key] = value
                 runs.append(Run(
                     id=run_id(source, data, c, dict(point)),
                     seq=len(runs),
