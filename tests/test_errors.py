@@ -1,16 +1,41 @@
-"""The error hierarchy, and fuzzing of the scenario loader: only FlexarmError or a result."""
+"""The error hierarchy, and fuzzing: scenarios, constructors, the command line.
+
+Whatever the input, the result is valid or the area's FlexarmError, never another
+exception; on the command line, exit 0 or one ``error:`` line.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
+import tempfile
+from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 import flexarm.errors as errors
-from flexarm.errors import FlexarmError, ScenarioError
+from flexarm import (
+    FuzzyAdaptiveController,
+    LinearJoints,
+    NonlinearJoints,
+    PDController,
+    ReferenceModel,
+    SpongController,
+    shipped_urdf,
+)
+from flexarm.cli import main
+from flexarm.errors import (
+    ControllerError,
+    FlexarmError,
+    JointModelError,
+    ScenarioError,
+    TrajectoryError,
+)
 from flexarm.scenario import _SCHEMA, CONTROLLER_KINDS, JOINT_MODELS, Scenario
+from flexarm.trajectory import Circle, Plane, Polyline, square
 
 
 def test_every_error_is_a_flexarm_error():
@@ -94,8 +119,6 @@ def test_more_bad_scenarios(data, message):
 
 
 def test_per_joint_gains_must_fit_the_arm():
-    from flexarm.errors import ControllerError
-
     scenario = Scenario({"controller": {"kind": "spong", "Lambda": [1.0, 1.0, 1.0]}})
     with pytest.raises(ControllerError, match="Lambda"):
         scenario.build_controller().bind(scenario.build_plant(), None)
@@ -127,14 +150,6 @@ COMMANDS = {
 def test_cli_fuzz(data):
     """Good and bad options of every command (short runs): exit 0, or one ``error:`` line
     naming no unexpected exception, exit 1 (runtime) or 2 (input)."""
-    import contextlib
-    import io
-    import tempfile
-    from pathlib import Path
-
-    from flexarm import shipped_urdf
-    from flexarm.cli import main
-
     command = data.draw(st.sampled_from(sorted(COMMANDS)))
     required, options = COMMANDS[command]
     argv = command.split() + list(required)
@@ -168,43 +183,27 @@ POINT = st.one_of(st.tuples(NUMBER, NUMBER), st.tuples(NUMBER, NUMBER, NUMBER), 
 GAINS = st.one_of(NUMBER, st.tuples(NUMBER, NUMBER), st.tuples(NUMBER, NUMBER, NUMBER))
 
 
-def _constructors():
-    from flexarm import (
-        FuzzyAdaptiveController,
-        LinearJoints,
-        NonlinearJoints,
-        PDController,
-        ReferenceModel,
-        SpongController,
-    )
-    from flexarm.errors import (
-        ControllerError,
-        JointModelError,
-        TrajectoryError,
-    )
-    from flexarm.trajectory import Circle, Plane, Polyline, square
-
-    return [
-        (lambda a, b, c, p: square(a, p, b), TrajectoryError),
-        (lambda a, b, c, p: Circle(a, p, b, c), TrajectoryError),
-        (lambda a, b, c, p: Polyline([p, (a, b)], c), TrajectoryError),
-        (lambda a, b, c, p: Plane(p, (a, b, c)), TrajectoryError),
-        (lambda a, b, c, p: LinearJoints(a, b).for_joints(2), JointModelError),
-        (lambda a, b, c, p: NonlinearJoints(a, cubic_stiffness=b, coulomb_friction=c)
-         .for_joints(2), JointModelError),
-        (lambda a, b, c, p: PDController(kp=a, kd=p), ControllerError),
-        (lambda a, b, c, p: SpongController(Lambda=a, Kd=b, Kv=p), ControllerError),
-        (lambda a, b, c, p: FuzzyAdaptiveController(fast_gain=p, null_damping=a),
-         ControllerError),
-        (lambda a, b, c, p: ReferenceModel(omega_n=a, zeta=b), ScenarioError),
-    ]
+CONSTRUCTORS = [  # (build from numbers a, b, gains c and a point p, the area's error)
+    (lambda a, b, c, p: square(a, p, b), TrajectoryError),
+    (lambda a, b, c, p: Circle(a, p, b, c), TrajectoryError),
+    (lambda a, b, c, p: Polyline([p, (a, b)], c), TrajectoryError),
+    (lambda a, b, c, p: Plane(p, (a, b, c)), TrajectoryError),
+    (lambda a, b, c, p: LinearJoints(a, b).for_joints(2), JointModelError),
+    (lambda a, b, c, p: NonlinearJoints(a, cubic_stiffness=b, coulomb_friction=c)
+     .for_joints(2), JointModelError),
+    (lambda a, b, c, p: PDController(kp=a, kd=p), ControllerError),
+    (lambda a, b, c, p: SpongController(Lambda=a, Kd=b, Kv=p), ControllerError),
+    (lambda a, b, c, p: FuzzyAdaptiveController(fast_gain=p, null_damping=a),
+     ControllerError),
+    (lambda a, b, c, p: ReferenceModel(omega_n=a, zeta=b), ScenarioError),
+]
 
 
 @settings(max_examples=300, deadline=None, database=None)
-@given(st.integers(0, 9), NUMBER, NUMBER, GAINS, POINT)
-def test_constructors_fuzz(which, a, b, c, p):
+@given(st.sampled_from(CONSTRUCTORS), NUMBER, NUMBER, GAINS, POINT)
+def test_constructors_fuzz(constructor, a, b, c, p):
     """Trajectories, joint models, controllers, the reference model with any numbers."""
-    build, error = _constructors()[which]
+    build, error = constructor
     try:
         build(a, b, c, p)
     except error as exc:
