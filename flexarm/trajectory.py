@@ -269,7 +269,8 @@ def square(
         plane: the plane of a square in 3-D (``Plane()`` is the horizontal x-y plane);
             corners at centre + (±h) u + (±h) v. None: a planar (2-D) square.
     """
-    if not (np.isfinite(_number(side, "square side")) and side > 0):
+    side = _number(side, "square side")
+    if not (np.isfinite(side) and side > 0):
         raise TrajectoryError(f"square side must be > 0 m, got {side}")
     _bounded(side, "square side", "m")
     h = side / 2.0
