@@ -7,6 +7,7 @@ import pytest
 
 from flexarm import Circle, Polyline, square
 from flexarm.errors import TrajectoryError
+from flexarm.trajectory import Plane
 
 
 def test_note_square_geometry():
@@ -68,8 +69,24 @@ def test_circle():
         (lambda: Polyline(np.array([[0.0, np.nan], [1.0, 1.0]]), 1.0), "points must be finite"),
         (lambda: Circle(radius=-1.0), "circle radius must be > 0 m"),
         (lambda: Circle(radius=1.0, duration=float("inf")), "duration must be > 0 s"),
+        # found by tests/test_errors.py::test_constructors_fuzz (were ValueError/overflow)
+        (lambda: Polyline([[0.0, 0.0], [1.0]], 1.0), r"points must be numbers, got \[\[0.0"),
+        (lambda: Polyline([[0.0, 0.0], [1.0, 1.0]], (1.0, 2.0)),
+         r"duration must be a number, got \(1.0, 2.0\)"),
+        (lambda: square(side=1e308), r"square side must be at most 1e\+09 m in magnitude"),
+        (lambda: square(duration=1e308), r"duration must be at most 1e\+09 s in magnitude"),
+        (lambda: Circle(radius="2"), "circle radius must be a number, got '2'"),
+        (lambda: Plane((1.0, 0.0, 0.0), (1.0, "y", 0.0)), "plane axis v must be numbers"),
     ],
 )
 def test_bad_trajectories(build, message):
     with pytest.raises(TrajectoryError, match=message):
         build()
+
+
+def test_plane_axes_of_any_finite_size_are_directions():
+    """1e308-sized axes overflowed the norm (found by the constructors fuzz test)."""
+    plane = Plane((1e308, 0.0, 0.0), (1e308, 1e308, 0.0))
+    np.testing.assert_allclose(plane.u, (1.0, 0.0, 0.0))
+    np.testing.assert_allclose(plane.v, (0.0, 1.0, 0.0))
+    np.testing.assert_allclose(Plane.from_normal((0.0, 0.0, 1e308)).normal, (0.0, 0.0, 1.0))
