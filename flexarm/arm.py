@@ -293,8 +293,7 @@ def load_arm(
             raise UrdfError(f"package_dirs: {str(folder)!r} is not a folder")
     doc = read_urdf(path)
     if link_changes:
-        tip = end_effector if end_effector in doc.links else None
-        doc = edit_document(doc, link_changes, end_effector=tip)
+        doc = edit_document(doc, link_changes, end_effector=end_effector)
     locked = _locked(doc, locked_joints)
     for name, joint in doc.joints.items():
         kind = doc.joint_type(name)

@@ -104,10 +104,11 @@ def link_parameters(doc: UrdfDocument, end_effector: str | None = None) -> dict[
     """The parameters :func:`edit_urdf` can change, with their values in the file.
 
     ``LINK.mass`` [kg] of every link with a positive mass and ``LINK.length`` [m] of
-    every link whose next joint (towards ``end_effector``, default :func:`default_tip`)
-    sits at a non-zero distance; for the note's arm link1 and link2 mass and length.
+    every link whose next joint (towards ``end_effector`` if it is a link, else
+    :func:`default_tip`) sits at a non-zero distance; for the note's arm link1 and link2
+    mass and length.
     """
-    tip = _check_tip(doc, end_effector)
+    tip = _arm_tip(doc, end_effector)
     values: dict[str, float] = {}
     for name, link in doc.links.items():
         mass = link.find("inertial/mass")
@@ -135,6 +136,14 @@ def _check_tip(doc: UrdfDocument, end_effector: str | None) -> str:
             f"{doc.path}: no link named {end_effector!r}; links are: {', '.join(doc.links)}"
         )
     return end_effector
+
+
+def _arm_tip(doc: UrdfDocument, end_effector: str | None) -> str:
+    """The tip for an arm's end-effector frame: that link, or else the default tip.
+
+    ``load_arm`` accepts any Pinocchio frame as the end effector and checks it itself.
+    """
+    return end_effector if end_effector in doc.links else default_tip(doc)
 
 
 # ----------------------------------------------------------------------------- summary
@@ -338,7 +347,7 @@ def edit_urdf(
         raise UrdfError(f"{out} exists; pass overwrite=True (--overwrite) to replace it")
     if not out.parent.is_dir():
         raise UrdfError(f"{out}: the folder {out.parent} does not exist")
-    text, done = _edited_text(doc, changes, length_mode, end_effector)
+    text, done = _edited_text(doc, changes, length_mode, _check_tip(doc, end_effector))
     _check_output(text, out, "nothing written")
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:
@@ -361,12 +370,13 @@ def edit_document(
 
     It keeps ``doc.path``, so relative mesh paths still resolve against the original
     file's folder (unlike a copy written elsewhere). A scenario's ``arm.links`` table
-    and sweeps over link parameters load arms this way.
+    and sweeps over link parameters load arms this way. ``end_effector`` is the arm's
+    frame: lengths run towards it if it is a link, else towards :func:`default_tip`.
 
     Raises:
         UrdfError: as :func:`edit_urdf`.
     """
-    text, _ = _edited_text(doc, changes, length_mode, end_effector)
+    text, _ = _edited_text(doc, changes, length_mode, _arm_tip(doc, end_effector))
     _check_output(text, doc.path, "not loaded")
     return parse_urdf(text.encode("utf-8"), doc.path)
 
@@ -375,14 +385,13 @@ def _edited_text(
     doc: UrdfDocument,
     changes: Mapping[str, float],
     length_mode: str,
-    end_effector: str | None,
+    tip: str,
 ) -> tuple[str, dict[str, tuple[float, float]]]:
-    """The document's text with the changes made, and ``{key: (old, new)}``."""
+    """The text with the changes made (lengths towards ``tip``); ``{key: (old, new)}``."""
     if length_mode not in LENGTH_MODES:
         raise UrdfError(
             f"length_mode must be one of {', '.join(LENGTH_MODES)}, got {length_mode!r}"
         )
-    tip = _check_tip(doc, end_effector)
     parsed = _parse_keys(doc, changes)
     edits = _Edits()
     done: dict[str, tuple[float, float]] = {}

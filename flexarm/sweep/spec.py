@@ -265,7 +265,6 @@ def numeric_parameters(scenario: Scenario, controller: str) -> dict[str, str]:
                                   if k in _TRAJECTORY_KEYS[trajectory]}
     arm = scenario.section("arm")
     doc = read_urdf(scenario.resolve(arm["urdf"]) if "urdf" in arm else shipped_urdf())
-    tip = arm.get("end_effector") if arm.get("end_effector") in doc.links else None
     return {
         f"{section}.{key}": _UNITS.get(section, {}).get(key, "")
         for section, keys in sections.items()
@@ -273,7 +272,7 @@ def numeric_parameters(scenario: Scenario, controller: str) -> dict[str, str]:
         if kind in _NUMERIC_KINDS
     } | {
         f"arm.links.{key}": "kg" if key.endswith(".mass") else "m"
-        for key in link_parameters(doc, tip)
+        for key in link_parameters(doc, arm.get("end_effector"))
     }
 
 
