@@ -259,30 +259,29 @@ def _parse_xml(data: bytes, path: Path) -> tuple[ET.Element, dict[ET.Element, in
     return root, offsets
 
 
+def _by_name(root: ET.Element, tag: str, path: Path) -> dict[str, ET.Element]:
+    """The ``<link>`` or ``<joint>`` elements by name; each named, no name twice."""
+    found: dict[str, ET.Element] = {}
+    for element in root.findall(tag):
+        name = element.get("name")
+        if not name:
+            raise UrdfError(f"{path}: a <{tag}> has no name")
+        if name in found:
+            raise UrdfError(f"{path}: two {tag}s are named {name!r}")
+        found[name] = element
+    return found
+
+
 def _check_tree(
     root: ET.Element, text: str, path: Path, offsets: dict[ET.Element, int]
 ) -> UrdfDocument:
     """Names, types, numbers, inertias and the tree of a parsed ``<robot>``."""
-    links: dict[str, ET.Element] = {}
-    for element in root.findall("link"):
-        name = element.get("name")
-        if not name:
-            raise UrdfError(f"{path}: a <link> has no name")
-        if name in links:
-            raise UrdfError(f"{path}: two links are named {name!r}")
-        links[name] = element
+    links = _by_name(root, "link", path)
     if not links:
         raise UrdfError(f"{path}: the URDF has no <link>")
-    joints: dict[str, ET.Element] = {}
-    for element in root.findall("joint"):
-        name = element.get("name")
-        if not name:
-            raise UrdfError(f"{path}: a <joint> has no name")
-        if name in joints:
-            raise UrdfError(f"{path}: two joints are named {name!r}")
-        joints[name] = element
-        if len(joints) > MAX_JOINTS:
-            raise UrdfError(f"{path}: more than {MAX_JOINTS} joints")
+    joints = _by_name(root, "joint", path)
+    if len(joints) > MAX_JOINTS:
+        raise UrdfError(f"{path}: more than {MAX_JOINTS} joints")
     for name, element in links.items():
         _check_numbers(element, f"{path}: link {name!r}")
         _check_inertial(element, f"{path}: link {name!r}")
