@@ -4,6 +4,6 @@
 :mod:`.urdf` URDF inspection and editing.
 """
 
-from flexarm.cli.commands import main
+from flexarm.cli.commands import console, main
 
-__all__ = ["main"]
+__all__ = ["console", "main"]

@@ -1,7 +1,5 @@
 """``python -m flexarm.cli``: the ``flexarm`` command."""
 
-import sys
+from flexarm.cli.commands import console
 
-from flexarm.cli.commands import main
-
-sys.exit(main())
+console()

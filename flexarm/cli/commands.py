@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
+import os
 import signal
 import sys
 import threading
@@ -83,12 +84,46 @@ def _sigterm_raises() -> Iterator[None]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``flexarm`` console script; returns the exit code."""
+    """The ``flexarm`` command with arguments ``argv`` (default: ``sys.argv[1:]``).
+
+    Returns:
+        The exit code.
+    """
+    return _command(argv)[0]
+
+
+def console() -> NoReturn:
+    """The ``flexarm`` console script (and ``python -m flexarm.cli``): :func:`main`, then exit.
+
+    ``flexarm simulate`` and ``flexarm animate`` exit without the interpreter's teardown
+    (``os._exit`` once standard output and error are flushed): their files are written
+    and closed inside the command, they leave no thread, connection or temporary file
+    for exit time, and the teardown of the modules they import took 0.2 s of the
+    command's ~2 s (numba's LLVM ~0.07 s, matplotlib ~0.06 s, scipy ~0.05 s; measured,
+    docs/performance.md). Every other command exits as usual: Dask, Optuna and SQLite
+    have work to do at exit.
+    """
+    code, args = _command(None)
+    if getattr(args, "exits_at_once", False):
+        with contextlib.suppress(OSError):  # a closed pipe: nothing more can be said
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
+def _command(argv: Sequence[str] | None) -> tuple[int, argparse.Namespace | None]:
+    """Run the command of ``argv``: its exit code, and its arguments (None if unparsed)."""
     parser = _parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or a usage error (2), already printed
-        return exc.code if isinstance(exc.code, int) else 2
+        return (exc.code if isinstance(exc.code, int) else 2), None
+    return _run(args), args
+
+
+def _run(args: argparse.Namespace) -> int:
+    """Run the parsed command: its exit code, every error turned into one line."""
     debug = getattr(args, "debug", False)
     try:
         with _sigterm_raises():
@@ -158,7 +193,7 @@ def _parser() -> argparse.ArgumentParser:
         help="also write the run as a self-contained HTML animation (docs/animation.md)",
     )
     _animation_options(sim)
-    sim.set_defaults(run=_simulate)
+    sim.set_defaults(run=_simulate, exits_at_once=True)
 
     ani = sub.add_parser("animate", help="simulate one run and write it as an HTML animation")
     _run_options(ani)
@@ -171,7 +206,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     ani.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     _animation_options(ani)
-    ani.set_defaults(run=_animate)
+    ani.set_defaults(run=_animate, exits_at_once=True)
 
     rep = sub.add_parser("reproduce", help="the note's 3 controllers x 3 plants, figures, report")
     rep.add_argument("--out", type=Path, required=True, help="output folder")
@@ -318,7 +353,7 @@ def _animate(args: argparse.Namespace) -> None:
 
 
 def _simulate(args: argparse.Namespace) -> None:
-    from flexarm.output.figures import plot_tracking
+    from flexarm.output.figure_process import FigureProcess
     from flexarm.output.results import (
         check_output_dir,
         staged_output_dir,
@@ -330,16 +365,19 @@ def _simulate(args: argparse.Namespace) -> None:
     out: Path = args.out
     check_output_dir(out, args.overwrite)  # before the run: fail fast
     arm = None if args.html is None else _check_animation(args, scenario, args.html)
-    with _progress_bar() as progress:
-        result, metrics = scenario.run(progress=progress)
-    title = f"{result.controller} controller, {scenario.name} plant"
-    with staged_output_dir(out, args.overwrite) as stage:
-        write_json(metrics.to_dict(), stage / "metrics.json")
-        write_timeseries(result, stage / "timeseries.csv")
-        plot_tracking(result, stage / "tracking.png", title)
-        if arm is not None:
-            # inside the staging block: an animation that fails leaves --out as it was
-            _write_animation(args, arm, result, args.html, title)
+    # started before the run: it gets matplotlib ready meanwhile (flexarm.output.figure_process)
+    with FigureProcess() as figure:
+        with _progress_bar() as progress:
+            result, metrics = scenario.run(progress=progress)
+        title = f"{result.controller} controller, {scenario.name} plant"
+        with staged_output_dir(out, args.overwrite) as stage:
+            figure.draw(result, stage / "tracking.png", title)
+            write_json(metrics.to_dict(), stage / "metrics.json")
+            write_timeseries(result, stage / "timeseries.csv")
+            figure.wait()
+            if arm is not None:
+                # inside the staging block: an animation that fails leaves --out as it was
+                _write_animation(args, arm, result, args.html, title)
     overshoot = "n/a" if metrics.overshoot_m is None else f"{metrics.overshoot_m:.4f} m"
     print(
         f"{title}: overshoot {overshoot}, RMS path error {metrics.rms_path_error_m:.4f} m, "

@@ -347,7 +347,9 @@ def test_a_failed_simulate_leaves_the_output_folder_as_it_was(tmp_path, capsys, 
     def broken(result, path, title):
         raise ExportError(f"cannot write {path}: disk full")
 
-    monkeypatch.setattr("flexarm.output.figures.plot_tracking", broken)  # after metrics and CSV
+    monkeypatch.setattr("flexarm.output.figures.plot_tracking", broken)
+    # drawn in this process, where the patch holds (the second process has its own test)
+    monkeypatch.setattr("flexarm.output.figure_process._second_core", lambda: False)
     out = tmp_path / "run"
     assert main(["simulate", "--duration", "0.5", "--out", str(out)]) == 2
     assert "disk full" in capsys.readouterr().err

@@ -25,6 +25,7 @@ from flexarm.controllers import FuzzyAdaptiveController
 from flexarm.errors import SimulationError, SimulationSettingsError
 from flexarm.scenario import load_scenario
 from flexarm.simulate import MAX_SAMPLES, simulate
+from tests.loopback import child_pids
 
 # "flexarm.simulate" is also the function flexarm exports: the module by its name
 simulate_module = importlib.import_module("flexarm.simulate")
@@ -90,14 +91,40 @@ def test_sigterm_while_animate_writes_leaves_no_temporary_file(tmp_path):
 
 
 def test_sigterm_during_the_run_exits_143(tmp_path):
-    """SIGTERM while integrating (before anything is written)."""
+    """SIGTERM while integrating (before anything is written); the process that waits to
+    draw the figure (flexarm.output.figure_process) is stopped with the command."""
     proc = _cli("simulate", "--controller", "pd", "--duration", "3000", "--out", "out",
                 cwd=tmp_path)
     start = time.monotonic()
-    err = _terminate_when(proc, lambda: time.monotonic() - start > 4.0)
+    children: set[int] = set()
+
+    def ready() -> bool:
+        children.update(child_pids(proc.pid))
+        return time.monotonic() - start > 4.0
+
+    err = _terminate_when(proc, ready)
     assert proc.returncode == 143, err
     _one_error_line(err, "error: terminated")
     assert list(tmp_path.iterdir()) == []
+    assert children, "no figure process was started"
+    assert not any(Path(f"/proc/{pid}").exists() for pid in children)
+
+
+def test_the_console_script_exits_at_once_with_its_output_complete(tmp_path):
+    """``flexarm simulate`` skips the interpreter's teardown (flexarm.cli.commands.console):
+    its summary line still reaches a pipe whole, its files are complete, and the exit
+    codes are those of :func:`main`."""
+    proc = subprocess.run([sys.executable, "-m", "flexarm.cli", "simulate", "--duration", "1",
+                           "--out", "out"], cwd=tmp_path, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert re.fullmatch(r"fuzzy controller, nominal plant: overshoot n/a, RMS path error "
+                        r"\S+ m, \d+ evaluations in \S+ s -> out\n", proc.stdout), proc.stdout
+    assert json.loads((tmp_path / "out" / "metrics.json").read_text())["rhs_evaluations"] > 0
+    assert (tmp_path / "out" / "timeseries.csv").read_text().count("\n") == 102
+    assert (tmp_path / "out" / "tracking.png").read_bytes()[-8:] == b"IEND\xaeB`\x82"
+    bad = subprocess.run([sys.executable, "-m", "flexarm.cli", "simulate", "--rtol", "0",
+                          "--out", "x"], cwd=tmp_path, capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.startswith("error: "), bad.stderr
 
 
 # --- checks before writes ---------------------------------------------------------------------
