@@ -103,8 +103,7 @@ class FigureProcess:
             plot_tracking(result, path, title)
             return
         assert self._process.stdin is not None
-        # the fields the figure reads, as plain picklable values (the plant, the path and
-        # the read-only mappings are not)
+        # the result without what does not pickle (the plant, the path, read-only mappings)
         sent = dataclasses.replace(result, plant=None, trajectory=None,
                                    logs=dict(result.logs), perturbations={})
         try:
@@ -155,8 +154,9 @@ def _warm_up() -> None:
 
     Two samples of the fuzzy controller's logs (K_p and K_d per axis) and two torques:
     every kind of text the real figure has, with the same legend entries for the note's
-    arm. Nothing it caches changes a pixel of the next figure (a test holds the figure
-    equal to one drawn in a fresh process without it).
+    arm. Nothing it caches changes the next figure (a test holds the figure equal, byte
+    for byte, to the one :func:`~flexarm.output.figures.plot_tracking` writes in the
+    calling process).
     """
     import io
 
