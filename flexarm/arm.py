@@ -285,7 +285,11 @@ class TermsPass:
       per quantity, instead of three conversions and copies per row;
     * ``getFrameJacobian`` updates ``data.oMf[frame]`` itself (``oMi[parent] *
       placement``, the arithmetic of ``updateFramePlacement``; a test holds the positions
-      equal to :meth:`Arm.terms`'s), so the placement costs no call of its own.
+      equal to :meth:`Arm.terms`'s), so the placement costs no call of its own;
+    * the rows' arrays are stacked by :func:`_gather`, one ``bytes`` join of their
+      memory (a copy, the same bits as ``np.array`` of the list, ~4× cheaper on
+      arrays of a few numbers); CRBA's M (column-major in Pinocchio) is read through
+      its transpose, whose memory is in row order, and mirrored from that side.
 
     The arms must have the same n and the same task rows (the runs of one batch: an arm
     in the x-z plane and one in the x-y plane have the same m but not the same rows); the
@@ -306,8 +310,12 @@ class TermsPass:
                for arm in arms):
             raise ValueError("TermsPass: the arms differ in n or in their task rows")
         self._pins = [(arm.model, arm.model.createData(), arm._frame) for arm in arms]
-        # numpy views of each row's Pinocchio memory (they alias it: no copy per row)
-        self._M = [data.M for _, data, _ in self._pins]
+        # numpy views of each row's Pinocchio memory (they alias it: no copy per row);
+        # M through its transpose where that is in row order (_gather joins row-order
+        # memory): then the stacked matrices are Mᵀ, whose lower triangle is CRBA's upper
+        M0 = self._pins[0][1].M
+        self._transposed = bool(M0.T.flags.c_contiguous and not M0.flags.c_contiguous)
+        self._M = [data.M.T if self._transposed else data.M for _, data, _ in self._pins]
         self._h = [data.nle for _, data, _ in self._pins]
         self._p = [data.oMf[frame].translation for _, data, frame in self._pins]
         rows = arm0._rows
@@ -356,15 +364,20 @@ class TermsPass:
         for (model, data, fid), qi, dqi in zip(pins, q, dq, strict=True):
             compute(model, data, qi, dqi)
             keep(jacobian(model, data, fid, frame))
-        J6 = np.array(jacobians)
-        if J6.ndim == 2:  # Pinocchio returns a single joint's Jacobian 1-D
-            J6 = J6.reshape(count, 6, 1)
+        # (a single joint's Jacobian comes back 1-D: (6,) rows gathered as (6, 1))
+        J6 = _gather(jacobians, (6, n))
         full = count == len(self._pins)
-        M = np.array(self._M if full else self._M[:count])
-        for i in range(1, n):  # CRBA fills the upper triangle: mirror it (as _mirror_upper)
-            M[:, i, :i] = M[:, :i, i]
-        h = np.array(self._h if full else self._h[:count])
-        position = np.array(self._p if full else self._p[:count])[:, self._rows]
+        M = _gather(self._M if full else self._M[:count], (n, n))
+        # CRBA fills the upper triangle: mirror it (as _mirror_upper); read transposed,
+        # it is the lower triangle of each stacked Mᵀ, mirrored onto the upper one (the
+        # symmetric result is M)
+        for i in range(1, n):
+            if self._transposed:
+                M[:, :i, i] = M[:, i, :i]
+            else:
+                M[:, i, :i] = M[:, :i, i]
+        h = _gather(self._h if full else self._h[:count], (n,))
+        position = _gather(self._p if full else self._p[:count], (3,))[:, self._rows]
         J = J6[:, self._rows]
         # J q̇ entry by entry in a fixed order, so that a row does not depend on the others
         velocity = J[:, :, 0] * dq[:, None, 0]
@@ -384,6 +397,25 @@ class TermsPass:
         parts = [self(q[k : k + size], dq[k : k + size]) for k in range(0, len(q), size)]
         return ArmTerms(*(np.concatenate([getattr(b, f) for b in parts])
                           for f in ("M", "h", "J", "position", "velocity")))
+
+
+def _gather(views: Sequence[np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
+    """``np.array(views).reshape(len(views), *shape)`` for arrays of one type and size.
+
+    By one ``bytearray`` join of their memory where they are float64 (the first is
+    checked: the callers' arrays all come from one Pinocchio function) and every one is in
+    row order (C-contiguous): the same bytes as ``np.array`` in about a quarter of its
+    time on arrays of a few numbers (``np.array`` inspects every element as a sequence);
+    a test holds both equal. Arrays not in row order go through ``np.array`` (the join
+    refuses them: numpy exports only row-order memory as bytes).
+    """
+    if views and views[0].dtype == np.float64:
+        try:
+            return np.frombuffer(bytearray().join(views), dtype=np.float64).reshape(
+                len(views), *shape)
+        except (TypeError, ValueError, BufferError):
+            pass
+    return np.array(views, dtype=np.float64).reshape(len(views), *shape)
 
 
 def _mirror_upper(M: np.ndarray, lower: tuple[np.ndarray, np.ndarray]) -> None:
