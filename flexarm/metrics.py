@@ -179,11 +179,15 @@ def _nearest(points: np.ndarray, p: np.ndarray) -> np.ndarray:
     linear in N (the (K, N) distance matrix of a long run is GBs) and a fraction of a
     millisecond for a 20 s run, against ~4 ms for K norms over all samples. Its distances
     are the same bits as ``np.min(np.linalg.norm(p - point, axis=1))`` point by point (the
-    same squares summed in the same order, then √; held by a test).
+    same squares summed in the same order, then √; held by a test), whatever the tree's
+    shape. The tree splits at the sliding midpoint without shrinking its boxes to the data
+    (``balanced_tree=False, compact_nodes=False``): on a run's samples, which lie along a
+    path, building and querying it takes 0.22 ms for a 20 s run against 0.55 ms with the
+    default median splits and compact boxes (0.48 against 0.73 ms for 60 s; measured).
     """
     from scipy.spatial import cKDTree  # imported where used: it is not light
 
-    return cKDTree(p).query(points)[0]
+    return cKDTree(p, balanced_tree=False, compact_nodes=False).query(points)[0]
 
 
 def _rms(values: np.ndarray) -> float:

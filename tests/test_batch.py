@@ -242,6 +242,36 @@ def test_a_kept_terms_pass_reads_every_call_afresh(arm):
         np.testing.assert_array_equal(got.position[i], one.position)
 
 
+def test_gathered_rows_are_np_array_of_the_list():
+    """TermsPass's stacking (one bytes join of the rows' memory) is np.array of the list,
+    to the bit: on row-order arrays, through the fallback for column-order ones (which
+    the join refuses), and for no rows."""
+    from flexarm.arm import _gather
+
+    rng = np.random.default_rng(8)
+    rows = [rng.normal(size=(6, 3)) for _ in range(7)]
+    np.testing.assert_array_equal(_gather(rows, (6, 3)), np.array(rows))
+    columns = [np.asfortranarray(r) for r in rows]  # not in row order: np.array's path
+    np.testing.assert_array_equal(_gather(columns, (6, 3)), np.array(rows))
+    flat = [r[0] for r in rows]  # (3,) views
+    np.testing.assert_array_equal(_gather(flat, (3,)), np.array(flat))
+    assert _gather([], (2,)).shape == (0, 2)
+
+
+def test_a_terms_pass_mirrors_m_either_way(arm):
+    """M is read through its transpose (row-order memory) where Pinocchio's is
+    column-order, and directly otherwise: both give Arm.terms's M to the bit."""
+    _, x = _states(arm, count=5, seed=9)
+    through_transpose = TermsPass([arm] * 5)
+    direct = TermsPass([arm] * 5)
+    object.__setattr__(direct, "_transposed", False)
+    direct._M = [data.M for _, data, _ in direct._pins]
+    for terms in (through_transpose, direct):
+        got = terms(x[:, :2], x[:, 2:4])
+        for i in range(5):
+            np.testing.assert_array_equal(got.M[i], arm.terms(x[i, :2], x[i, 2:4]).M)
+
+
 @pytest.mark.parametrize("joints", [LinearJoints(500.0, 1.0), NonlinearJoints()])
 def test_batched_accelerations_are_the_plants(arm, joints):
     from flexarm.batch import _Evaluator  # the stacked joint models of a batch

@@ -49,6 +49,32 @@ def test_path_distance():
     np.testing.assert_allclose(sq.path_distance(pts), [0.0, 1.0, 6.3, np.hypot(1.0, 1.0)])
 
 
+def _path_distance_on_arrays(path, p):
+    """The (N, sides, m) formula Polyline.path_distance replaced (kept here to hold it)."""
+    a, b = path.points[:-1], path.points[1:]
+    ab = b - a
+    rel = p[:, None, :] - a[None, :, :]
+    s = np.clip(np.sum(rel * ab, axis=2) / np.sum(ab * ab, axis=1), 0.0, 1.0)
+    nearest = a[None] + s[..., None] * ab[None]
+    return np.min(np.linalg.norm(p[:, None, :] - nearest, axis=2), axis=1)
+
+
+@pytest.mark.parametrize("m", [1, 2, 3])
+def test_path_distance_side_by_side_is_the_array_formula_bit_for_bit(m):
+    """Polyline.path_distance, side by side on columns, is the (N, sides, m) formula it
+    replaced to the bit: on the square, an open path, a 1-D and a 3-D one, with points near
+    the path (a run's samples), far from it and at its vertices."""
+    rng = np.random.default_rng(m)
+    paths = [Polyline(rng.normal(size=(k, m)) * 3.0, 10.0) for k in (2, 5)]
+    if m == 2:
+        paths.append(square())
+    for path in paths:
+        on = path.sample(np.linspace(0.0, path.duration, 2001))[0]
+        for p in (on + rng.normal(size=on.shape) * 1e-3, rng.normal(size=(500, m)) * 50.0,
+                  path.points.copy(), on[:1]):
+            np.testing.assert_array_equal(path.path_distance(p), _path_distance_on_arrays(path, p))
+
+
 def test_circle():
     c = Circle(radius=2.0, center=(1.0, 1.0), duration=10.0)
     t = np.linspace(0, 9.9, 100)
