@@ -289,7 +289,9 @@ class TermsPass:
     * the rows' arrays are stacked by :func:`_gather`, one ``bytes`` join of their
       memory (a copy, the same bits as ``np.array`` of the list, ~4× cheaper on
       arrays of a few numbers); CRBA's M (column-major in Pinocchio) is read through
-      its transpose, whose memory is in row order, and mirrored from that side.
+      its transpose, whose memory is in row order, and mirrored from that side;
+    * Pinocchio reads each row's (q, q̇) through views made once into two buffers of the
+      pass, filled by one copy per call, instead of two views made per row.
 
     The arms must have the same n and the same task rows (the runs of one batch: an arm
     in the x-z plane and one in the x-y plane have the same m but not the same rows); the
@@ -318,12 +320,18 @@ class TermsPass:
         self._M = [data.M.T if self._transposed else data.M for _, data, _ in self._pins]
         self._h = [data.nle for _, data, _ in self._pins]
         self._p = [data.oMf[frame].translation for _, data, frame in self._pins]
+        self._buffers(arm0.model.nv)
         rows = arm0._rows
         # the task rows as a slice where they are contiguous (the planar arm's x, y)
         first = int(rows[0]) if rows.size else 0
         self._rows: slice | np.ndarray = (
             slice(first, first + rows.size)
             if rows.size and np.array_equal(rows, np.arange(first, first + rows.size)) else rows)
+
+    def _buffers(self, n: int) -> None:
+        """The rows' (q, q̇) buffers and their row views, made once (see :meth:`__call__`)."""
+        self._q, self._dq = np.empty((len(self._pins), n)), np.empty((len(self._pins), n))
+        self._q_rows, self._dq_rows = list(self._q), list(self._dq)
 
     @classmethod
     def of_arm(cls, arm: Arm, rows: int = TERMS_BLOCK) -> TermsPass:
@@ -342,6 +350,7 @@ class TermsPass:
         out = copy.copy(self)
         for name in ("_pins", "_M", "_h", "_p"):
             setattr(out, name, [v for v, k in zip(getattr(self, name), keep, strict=True) if k])
+        out._buffers(self._q.shape[1])
         return out
 
     def __call__(self, q: np.ndarray, dq: np.ndarray) -> ArmTerms:
@@ -358,15 +367,20 @@ class TermsPass:
         count, n = q.shape
         compute, jacobian = pin.computeAllTerms, pin.getFrameJacobian
         frame = _LOCAL_WORLD_ALIGNED
-        pins = self._pins if count == len(self._pins) else self._pins[:count]
+        full = count == len(self._pins)
+        # Pinocchio reads row i from views made once into two buffers, filled here by one
+        # copy each: iterating over q itself makes two views per row (~0.1 µs of ~1.7)
+        self._q[:count], self._dq[:count] = q, dq
+        pins = self._pins if full else self._pins[:count]
+        q_rows = self._q_rows if full else self._q_rows[:count]
+        dq_rows = self._dq_rows if full else self._dq_rows[:count]
         jacobians: list[np.ndarray] = []
         keep = jacobians.append
-        for (model, data, fid), qi, dqi in zip(pins, q, dq, strict=True):
+        for (model, data, fid), qi, dqi in zip(pins, q_rows, dq_rows, strict=True):
             compute(model, data, qi, dqi)
             keep(jacobian(model, data, fid, frame))
         # (a single joint's Jacobian comes back 1-D: (6,) rows gathered as (6, 1))
         J6 = _gather(jacobians, (6, n))
-        full = count == len(self._pins)
         M = _gather(self._M if full else self._M[:count], (n, n))
         # CRBA fills the upper triangle: mirror it (as _mirror_upper); read transposed,
         # it is the lower triangle of each stacked Mᵀ, mirrored onto the upper one (the
