@@ -19,6 +19,7 @@ constructors alike.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -118,15 +119,26 @@ def group(cls: type, doc: str, *, default: Any = dataclasses.MISSING,
 
 
 def parameters(cls: type) -> dict[str, Parameter]:
-    """The declared parameters of a component class, by name, in field order."""
+    """The declared parameters of a component class, by name, in field order.
+
+    A new dict each call (the caller may change it) of the class's :class:`Parameter`
+    objects, which are frozen and made once per class (:func:`_declared`): every component
+    built checks its parameters through here, ~10 times per run of a sweep.
+    """
+    return dict(_declared(cls))
+
+
+@functools.cache
+def _declared(cls: type) -> tuple[tuple[str, Parameter], ...]:
+    """(name, parameter) of each declared field of ``cls`` (empty for a non-dataclass).
+
+    Cached per class: a dataclass's fields are fixed when the class is made.
+    """
     if not dataclasses.is_dataclass(cls):
-        return {}
-    found = {}
-    for f in dataclasses.fields(cls):
-        declared = f.metadata.get(_METADATA_KEY)
-        if declared is not None:
-            found[f.name] = dataclasses.replace(declared, name=f.name)
-    return found
+        return ()
+    return tuple((f.name, dataclasses.replace(declared, name=f.name))
+                 for f in dataclasses.fields(cls)
+                 if (declared := f.metadata.get(_METADATA_KEY)) is not None)
 
 
 def flat_parameters(cls: type, prefix: str = "") -> dict[str, Parameter]:

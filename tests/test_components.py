@@ -191,3 +191,17 @@ def test_an_unknown_controller_lists_the_registered_ones():
     with pytest.raises(ScenarioError,
                        match=r"controller.kind must be one of composite, fuzzy, .*spong"):
         Scenario({"controller": {"kind": "lqr"}})
+
+
+def test_declared_parameters_are_made_once_per_class_and_handed_out_anew():
+    """parameters() reads a class's declarations once (cached) and returns a new dict each
+    call: a caller that changes its dict changes nobody else's."""
+    from dataclasses import fields
+
+    first, second = parameters(PDController), parameters(PDController)
+    assert first == second and first is not second
+    assert all(first[k] is second[k] for k in first)  # the same frozen declarations
+    assert list(first) == [f.name for f in fields(PDController) if f.name in first]
+    first.pop("kp")
+    assert "kp" in parameters(PDController)
+    assert parameters(int) == {}
