@@ -377,3 +377,18 @@ def test_outputs_stacked_is_outputs(arm):
     row = observation_row(stacked, 2)
     np.testing.assert_array_equal(row.arm.J, observations[2].arm.J)
     assert row.t == observations[2].t
+
+
+def test_stacked_gain_rows_are_the_broadcasts():
+    """stack_rows (the batch laws' K_v, h, K_p, K_d per run) is np.array of the gains each
+    broadcast to the size, to the bit: scalars, (1,) and (n,) arrays, and a wrong size
+    refused as broadcast_to refuses it."""
+    from flexarm.controllers.base import stack_rows
+
+    values = [np.asarray(35.0), np.array([1.5]), np.array([0.1, -2.0]), np.asarray(1e-300)]
+    want = np.array([np.broadcast_to(v, (2,)) for v in values])
+    got = stack_rows(values, 2)
+    np.testing.assert_array_equal(got, want)
+    assert got.dtype == want.dtype and got.shape == (4, 2)
+    with pytest.raises(ValueError):
+        stack_rows([np.array([1.0, 2.0, 3.0])], 2)

@@ -94,6 +94,20 @@ def observation_row(obs: Observation, i: int) -> Observation:
                        obs.y_ref[i], obs.dy_ref[i], obs.p_d[i], obs.v_d[i])
 
 
+def stack_rows(values: Sequence[Any], size: int) -> np.ndarray:
+    """Per-run gains, each a scalar or ``size`` values, as the rows of one (N, size) array.
+
+    ``np.array([np.broadcast_to(v, (size,)) for v in values])`` (a scalar repeated, a
+    (size,) or (1,) array copied; another size raises ValueError), by one row assignment per
+    run, ~10× cheaper than a ``broadcast_to`` each: a batch stacks its laws' gains again
+    whenever runs leave it.
+    """
+    out = np.empty((len(values), size))
+    for i, value in enumerate(values):
+        out[i] = value
+    return out
+
+
 #: τ (N, n) and ż (N, state_size) of N runs from their stacked observation and states
 #: (:meth:`Controller.batch_law`).
 BatchLaw = Callable[[Observation, np.ndarray], tuple[np.ndarray, np.ndarray]]

@@ -40,6 +40,7 @@ from flexarm.controllers.base import (
     Observation,
     observation_row,
     stack_observations,
+    stack_rows,
 )
 from flexarm.errors import ControllerError
 from flexarm.parameters import check_parameters, check_sizes, parameter
@@ -191,7 +192,7 @@ class TaskComposite(Controller):
         def law(obs: Observation, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             if not stacked:
                 n = obs.q.shape[1]
-                stacked["kv"] = np.array([np.broadcast_to(c._kv, (n,)) for c in laws])
+                stacked["kv"] = stack_rows([c._kv for c in laws], n)
             a = obs.arm
             tau = eq11(gains, obs.y_ref, a.position, a.velocity, a.J, obs.dq, obs.dqm,
                        stacked["kv"])[0]
@@ -273,8 +274,8 @@ class CompositeController(TaskComposite):
                 m = e_pos.shape[-1]
                 laws = [c for c in controllers if isinstance(c, CompositeController)]
                 for key in ("kp", "kd"):
-                    stacked[key] = np.array([np.broadcast_to(np.asarray(getattr(c, key), float),
-                                                             (m,)) for c in laws])
+                    stacked[key] = stack_rows([np.asarray(getattr(c, key), float)
+                                               for c in laws], m)
             return stacked["kp"], stacked["kd"], ()
 
         return gains

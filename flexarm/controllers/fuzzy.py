@@ -18,7 +18,7 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from flexarm.controllers.base import CONTROLLERS
+from flexarm.controllers.base import CONTROLLERS, stack_rows
 from flexarm.controllers.composite import Gains, TaskComposite
 from flexarm.errors import ControllerError, FuzzyError
 from flexarm.fuzzy import (
@@ -179,8 +179,8 @@ class FuzzyAdaptiveController(TaskComposite):
         def gains(e_pos: np.ndarray, e_vel: np.ndarray) -> tuple[Any, Any, tuple[Any, ...]]:
             if not stacked:
                 m = e_pos.shape[-1]
-                stacked["hp"] = np.array([np.broadcast_to(c._h[0], (m,)) for c in laws])
-                stacked["hv"] = np.array([np.broadcast_to(c._h[1], (m,)) for c in laws])
+                stacked["hp"] = stack_rows([c._h[0] for c in laws], m)
+                stacked["hv"] = stack_rows([c._h[1] for c in laws], m)
             if len(groups) == 1:
                 lam_p, lam_d = groups[0][0].lambdas(e_pos, e_vel)
             else:
