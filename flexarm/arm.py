@@ -425,8 +425,9 @@ def _gather(views: Sequence[np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
     """
     if views and views[0].dtype == np.float64:
         try:
-            return np.frombuffer(bytearray().join(views), dtype=np.float64).reshape(
-                len(views), *shape)
+            # ndarrays export the buffer protocol, which numpy's stubs do not declare
+            joined = bytearray().join(views)  # type: ignore[arg-type]
+            return np.frombuffer(joined, dtype=np.float64).reshape(len(views), *shape)
         except (TypeError, ValueError, BufferError):
             pass
     return np.array(views, dtype=np.float64).reshape(len(views), *shape)
