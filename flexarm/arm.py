@@ -281,8 +281,8 @@ class TermsPass:
     * every row has its own ``pin.Data`` (``model.createData()``), so its M, C q̇ + g and
       the frame's placement stay in Pinocchio's memory until the loop ends, where they
       are read through numpy views made once (``data.M``, ``data.nle`` and
-      ``data.oMf[frame].translation`` alias that memory) and stacked by one ``np.array``
-      per quantity, instead of three conversions and copies per row;
+      ``data.oMf[frame].translation`` alias that memory) and stacked once per quantity
+      (below), instead of three conversions and copies per row;
     * ``getFrameJacobian`` updates ``data.oMf[frame]`` itself (``oMi[parent] *
       placement``, the arithmetic of ``updateFramePlacement``; a test holds the positions
       equal to :meth:`Arm.terms`'s), so the placement costs no call of its own;
