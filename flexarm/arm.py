@@ -364,6 +364,16 @@ class TermsPass:
             ArmTerms whose arrays have a leading axis of N: M (N, n, n), h (N, n),
             J (N, m, n), position (N, m), velocity (N, m); nothing aliases Pinocchio's data.
         """
+        jacobians: list[np.ndarray] = []
+        stored: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]] = ([], [], [])
+        self._pass(q, dq, jacobians, stored)
+        return self._terms(dq, jacobians, stored)
+
+    def _pass(self, q: np.ndarray, dq: np.ndarray, jacobians: list[np.ndarray],
+              stored: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]) -> None:
+        """Pinocchio at rows 0..N−1 (N <= len(self)): each row's frame Jacobian appended to
+        ``jacobians``, and copies of the N rows' M (as stored, see ``_transposed``), C q̇ + g
+        and frame position, one array each, to ``stored``."""
         count, n = q.shape
         compute, jacobian = pin.computeAllTerms, pin.getFrameJacobian
         frame = _LOCAL_WORLD_ALIGNED
@@ -374,14 +384,21 @@ class TermsPass:
         pins = self._pins if full else self._pins[:count]
         q_rows = self._q_rows if full else self._q_rows[:count]
         dq_rows = self._dq_rows if full else self._dq_rows[:count]
-        jacobians: list[np.ndarray] = []
         keep = jacobians.append
         for (model, data, fid), qi, dqi in zip(pins, q_rows, dq_rows, strict=True):
             compute(model, data, qi, dqi)
             keep(jacobian(model, data, fid, frame))
+        for out, views, shape in zip(stored, (self._M, self._h, self._p),
+                                     ((n, n), (n,), (3,)), strict=True):
+            out.append(_gather(views if full else views[:count], shape))
+
+    def _terms(self, dq: np.ndarray, jacobians: list[np.ndarray],
+               stored: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]) -> ArmTerms:
+        """The :class:`ArmTerms` of the rows :meth:`_pass` went through, at velocities dq."""
+        n = dq.shape[1]
+        M, h, p = (parts[0] if len(parts) == 1 else np.concatenate(parts) for parts in stored)
         # (a single joint's Jacobian comes back 1-D: (6,) rows gathered as (6, 1))
         J6 = _gather(jacobians, (6, n))
-        M = _gather(self._M if full else self._M[:count], (n, n))
         # CRBA fills the upper triangle: mirror it (as _mirror_upper); read transposed,
         # it is the lower triangle of each stacked Mᵀ, mirrored onto the upper one (the
         # symmetric result is M)
@@ -390,8 +407,7 @@ class TermsPass:
                 M[:, :i, i] = M[:, i, :i]
             else:
                 M[:, i, :i] = M[:, :i, i]
-        h = _gather(self._h if full else self._h[:count], (n,))
-        position = _gather(self._p if full else self._p[:count], (3,))[:, self._rows]
+        position = p[:, self._rows]
         J = J6[:, self._rows]
         # J q̇ entry by entry in a fixed order, so that a row does not depend on the others
         velocity = J[:, :, 0] * dq[:, None, 0]
@@ -400,17 +416,19 @@ class TermsPass:
         return ArmTerms(M, h, J, position, velocity)
 
     def blocks(self, q: np.ndarray, dq: np.ndarray) -> ArmTerms:
-        """:meth:`__call__` for any number of rows, ``len(self)`` rows at a time.
+        """:meth:`__call__` for any number of rows, Pinocchio ``len(self)`` rows at a time.
 
         For a pass whose rows are all one arm (the output samples of a run): row i of
-        the result is at (q[i], q̇[i]), whichever block it falls in.
+        the result is at (q[i], q̇[i]), whichever block it falls in. Each block's M, h and
+        position are copied out of Pinocchio's memory before the next block overwrites it;
+        the Jacobians (new arrays) and the arithmetic on the rows are done once, for all.
         """
         size = len(self._pins)
-        if len(q) <= size:
-            return self(q, dq)
-        parts = [self(q[k : k + size], dq[k : k + size]) for k in range(0, len(q), size)]
-        return ArmTerms(*(np.concatenate([getattr(b, f) for b in parts])
-                          for f in ("M", "h", "J", "position", "velocity")))
+        jacobians: list[np.ndarray] = []
+        stored: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]] = ([], [], [])
+        for k in range(0, max(len(q), 1), size):  # (no rows: one empty pass)
+            self._pass(q[k : k + size], dq[k : k + size], jacobians, stored)
+        return self._terms(dq, jacobians, stored)
 
 
 def _gather(views: Sequence[np.ndarray], shape: tuple[int, ...]) -> np.ndarray:

@@ -258,6 +258,21 @@ def test_gathered_rows_are_np_array_of_the_list():
     assert _gather([], (2,)).shape == (0, 2)
 
 
+def test_blocks_are_the_pass_row_by_row(arm):
+    """blocks() (Pinocchio block by block, the rows' arithmetic once for all) gives every
+    row what a pass of that row alone gives, to the bit, for fewer rows than a block, a
+    whole number of blocks, a remainder, and no rows."""
+    _, x = _states(arm, count=13, seed=11)
+    rows = TermsPass([arm] * 4)
+    for count in (3, 8, 13, 0):
+        got = rows.blocks(x[:count, :2], x[:count, 2:4])
+        assert got.M.shape == (count, 2, 2) and got.J.shape == (count, 2, 2)
+        for i in range(count):
+            one = TermsPass([arm])(x[i : i + 1, :2], x[i : i + 1, 2:4])
+            for name in ("M", "h", "J", "position", "velocity"):
+                np.testing.assert_array_equal(getattr(got, name)[i], getattr(one, name)[0])
+
+
 def test_a_terms_pass_mirrors_m_either_way(arm):
     """M is read through its transpose (row-order memory) where Pinocchio's is
     column-order, and directly otherwise: both give Arm.terms's M to the bit."""
