@@ -371,9 +371,12 @@ class TermsPass:
 
     def _pass(self, q: np.ndarray, dq: np.ndarray, jacobians: list[np.ndarray],
               stored: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]) -> None:
-        """Pinocchio at rows 0..N−1 (N <= len(self)): each row's frame Jacobian appended to
-        ``jacobians``, and copies of the N rows' M (as stored, see ``_transposed``), C q̇ + g
-        and frame position, one array each, to ``stored``."""
+        """Pinocchio at rows 0..N−1 (N <= len(self)), its results appended.
+
+        Each row's frame Jacobian goes to ``jacobians``; copies of the N rows' M (as
+        stored, see ``_transposed``), C q̇ + g and frame position, one array each, to
+        ``stored``.
+        """
         count, n = q.shape
         compute, jacobian = pin.computeAllTerms, pin.getFrameJacobian
         frame = _LOCAL_WORLD_ALIGNED
