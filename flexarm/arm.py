@@ -281,11 +281,17 @@ class TermsPass:
     * every row has its own ``pin.Data`` (``model.createData()``), so its M, C q̇ + g and
       the frame's placement stay in Pinocchio's memory until the loop ends, where they
       are read through numpy views made once (``data.M``, ``data.nle`` and
-      ``data.oMf[frame].translation`` alias that memory) and stacked by one ``np.array``
-      per quantity, instead of three conversions and copies per row;
+      ``data.oMf[frame].translation`` alias that memory) and stacked once per quantity
+      (below), instead of three conversions and copies per row;
     * ``getFrameJacobian`` updates ``data.oMf[frame]`` itself (``oMi[parent] *
       placement``, the arithmetic of ``updateFramePlacement``; a test holds the positions
-      equal to :meth:`Arm.terms`'s), so the placement costs no call of its own.
+      equal to :meth:`Arm.terms`'s), so the placement costs no call of its own;
+    * the rows' arrays are stacked by :func:`_gather`, one ``bytes`` join of their
+      memory (a copy, the same bits as ``np.array`` of the list, ~4× cheaper on
+      arrays of a few numbers); CRBA's M (column-major in Pinocchio) is read through
+      its transpose, whose memory is in row order, and mirrored from that side;
+    * Pinocchio reads each row's (q, q̇) through views made once into two buffers of the
+      pass, filled by one copy per call, instead of two views made per row.
 
     The arms must have the same n and the same task rows (the runs of one batch: an arm
     in the x-z plane and one in the x-y plane have the same m but not the same rows); the
@@ -306,16 +312,26 @@ class TermsPass:
                for arm in arms):
             raise ValueError("TermsPass: the arms differ in n or in their task rows")
         self._pins = [(arm.model, arm.model.createData(), arm._frame) for arm in arms]
-        # numpy views of each row's Pinocchio memory (they alias it: no copy per row)
-        self._M = [data.M for _, data, _ in self._pins]
+        # numpy views of each row's Pinocchio memory (they alias it: no copy per row);
+        # M through its transpose where that is in row order (_gather joins row-order
+        # memory): then the stacked matrices are Mᵀ, whose lower triangle is CRBA's upper
+        M0 = self._pins[0][1].M
+        self._transposed = bool(M0.T.flags.c_contiguous and not M0.flags.c_contiguous)
+        self._M = [data.M.T if self._transposed else data.M for _, data, _ in self._pins]
         self._h = [data.nle for _, data, _ in self._pins]
         self._p = [data.oMf[frame].translation for _, data, frame in self._pins]
+        self._buffers(arm0.model.nv)
         rows = arm0._rows
         # the task rows as a slice where they are contiguous (the planar arm's x, y)
         first = int(rows[0]) if rows.size else 0
         self._rows: slice | np.ndarray = (
             slice(first, first + rows.size)
             if rows.size and np.array_equal(rows, np.arange(first, first + rows.size)) else rows)
+
+    def _buffers(self, n: int) -> None:
+        """The rows' (q, q̇) buffers and their row views, made once (see :meth:`__call__`)."""
+        self._q, self._dq = np.empty((len(self._pins), n)), np.empty((len(self._pins), n))
+        self._q_rows, self._dq_rows = list(self._q), list(self._dq)
 
     @classmethod
     def of_arm(cls, arm: Arm, rows: int = TERMS_BLOCK) -> TermsPass:
@@ -334,6 +350,7 @@ class TermsPass:
         out = copy.copy(self)
         for name in ("_pins", "_M", "_h", "_p"):
             setattr(out, name, [v for v, k in zip(getattr(self, name), keep, strict=True) if k])
+        out._buffers(self._q.shape[1])
         return out
 
     def __call__(self, q: np.ndarray, dq: np.ndarray) -> ArmTerms:
@@ -347,24 +364,53 @@ class TermsPass:
             ArmTerms whose arrays have a leading axis of N: M (N, n, n), h (N, n),
             J (N, m, n), position (N, m), velocity (N, m); nothing aliases Pinocchio's data.
         """
+        jacobians: list[np.ndarray] = []
+        stored: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]] = ([], [], [])
+        self._pass(q, dq, jacobians, stored)
+        return self._terms(dq, jacobians, stored)
+
+    def _pass(self, q: np.ndarray, dq: np.ndarray, jacobians: list[np.ndarray],
+              stored: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]) -> None:
+        """Pinocchio at rows 0..N−1 (N <= len(self)), its results appended.
+
+        Each row's frame Jacobian goes to ``jacobians``; copies of the N rows' M (as
+        stored, see ``_transposed``), C q̇ + g and frame position, one array each, to
+        ``stored``.
+        """
         count, n = q.shape
         compute, jacobian = pin.computeAllTerms, pin.getFrameJacobian
         frame = _LOCAL_WORLD_ALIGNED
-        pins = self._pins if count == len(self._pins) else self._pins[:count]
-        jacobians: list[np.ndarray] = []
+        full = count == len(self._pins)
+        # Pinocchio reads row i from views made once into two buffers, filled here by one
+        # copy each: iterating over q itself makes two views per row (~0.1 µs of ~1.7)
+        self._q[:count], self._dq[:count] = q, dq
+        pins = self._pins if full else self._pins[:count]
+        q_rows = self._q_rows if full else self._q_rows[:count]
+        dq_rows = self._dq_rows if full else self._dq_rows[:count]
         keep = jacobians.append
-        for (model, data, fid), qi, dqi in zip(pins, q, dq, strict=True):
+        for (model, data, fid), qi, dqi in zip(pins, q_rows, dq_rows, strict=True):
             compute(model, data, qi, dqi)
             keep(jacobian(model, data, fid, frame))
-        J6 = np.array(jacobians)
-        if J6.ndim == 2:  # Pinocchio returns a single joint's Jacobian 1-D
-            J6 = J6.reshape(count, 6, 1)
-        full = count == len(self._pins)
-        M = np.array(self._M if full else self._M[:count])
-        for i in range(1, n):  # CRBA fills the upper triangle: mirror it (as _mirror_upper)
-            M[:, i, :i] = M[:, :i, i]
-        h = np.array(self._h if full else self._h[:count])
-        position = np.array(self._p if full else self._p[:count])[:, self._rows]
+        for out, views, shape in zip(stored, (self._M, self._h, self._p),
+                                     ((n, n), (n,), (3,)), strict=True):
+            out.append(_gather(views if full else views[:count], shape))
+
+    def _terms(self, dq: np.ndarray, jacobians: list[np.ndarray],
+               stored: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]) -> ArmTerms:
+        """The :class:`ArmTerms` of the rows :meth:`_pass` went through, at velocities dq."""
+        n = dq.shape[1]
+        M, h, p = (parts[0] if len(parts) == 1 else np.concatenate(parts) for parts in stored)
+        # (a single joint's Jacobian comes back 1-D: (6,) rows gathered as (6, 1))
+        J6 = _gather(jacobians, (6, n))
+        # CRBA fills the upper triangle: mirror it (as _mirror_upper); read transposed,
+        # it is the lower triangle of each stacked Mᵀ, mirrored onto the upper one (the
+        # symmetric result is M)
+        for i in range(1, n):
+            if self._transposed:
+                M[:, :i, i] = M[:, i, :i]
+            else:
+                M[:, i, :i] = M[:, :i, i]
+        position = p[:, self._rows]
         J = J6[:, self._rows]
         # J q̇ entry by entry in a fixed order, so that a row does not depend on the others
         velocity = J[:, :, 0] * dq[:, None, 0]
@@ -373,17 +419,39 @@ class TermsPass:
         return ArmTerms(M, h, J, position, velocity)
 
     def blocks(self, q: np.ndarray, dq: np.ndarray) -> ArmTerms:
-        """:meth:`__call__` for any number of rows, ``len(self)`` rows at a time.
+        """:meth:`__call__` for any number of rows, Pinocchio ``len(self)`` rows at a time.
 
         For a pass whose rows are all one arm (the output samples of a run): row i of
-        the result is at (q[i], q̇[i]), whichever block it falls in.
+        the result is at (q[i], q̇[i]), whichever block it falls in. Each block's M, h and
+        position are copied out of Pinocchio's memory before the next block overwrites it;
+        the Jacobians (new arrays) and the arithmetic on the rows are done once, for all.
         """
         size = len(self._pins)
-        if len(q) <= size:
-            return self(q, dq)
-        parts = [self(q[k : k + size], dq[k : k + size]) for k in range(0, len(q), size)]
-        return ArmTerms(*(np.concatenate([getattr(b, f) for b in parts])
-                          for f in ("M", "h", "J", "position", "velocity")))
+        jacobians: list[np.ndarray] = []
+        stored: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]] = ([], [], [])
+        for k in range(0, max(len(q), 1), size):  # (no rows: one empty pass)
+            self._pass(q[k : k + size], dq[k : k + size], jacobians, stored)
+        return self._terms(dq, jacobians, stored)
+
+
+def _gather(views: Sequence[np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
+    """``np.array(views).reshape(len(views), *shape)`` for arrays of one type and size.
+
+    By one ``bytearray`` join of their memory where they are float64 (the first is
+    checked: the callers' arrays all come from one Pinocchio function) and every one is in
+    row order (C-contiguous): the same bytes as ``np.array`` in about a quarter of its
+    time on arrays of a few numbers (``np.array`` inspects every element as a sequence);
+    a test holds both equal. Arrays not in row order go through ``np.array`` (the join
+    refuses them: numpy exports only row-order memory as bytes).
+    """
+    if views and views[0].dtype == np.float64:
+        try:
+            # ndarrays export the buffer protocol, which numpy's stubs do not declare
+            joined = bytearray().join(views)  # type: ignore[arg-type]
+            return np.frombuffer(joined, dtype=np.float64).reshape(len(views), *shape)
+        except (TypeError, ValueError, BufferError):
+            pass
+    return np.array(views, dtype=np.float64).reshape(len(views), *shape)
 
 
 def _mirror_upper(M: np.ndarray, lower: tuple[np.ndarray, np.ndarray]) -> None:

@@ -242,6 +242,51 @@ def test_a_kept_terms_pass_reads_every_call_afresh(arm):
         np.testing.assert_array_equal(got.position[i], one.position)
 
 
+def test_gathered_rows_are_np_array_of_the_list():
+    """TermsPass's stacking (one bytes join of the rows' memory) is np.array of the list,
+    to the bit: on row-order arrays, through the fallback for column-order ones (which
+    the join refuses), and for no rows."""
+    from flexarm.arm import _gather
+
+    rng = np.random.default_rng(8)
+    rows = [rng.normal(size=(6, 3)) for _ in range(7)]
+    np.testing.assert_array_equal(_gather(rows, (6, 3)), np.array(rows))
+    columns = [np.asfortranarray(r) for r in rows]  # not in row order: np.array's path
+    np.testing.assert_array_equal(_gather(columns, (6, 3)), np.array(rows))
+    flat = [r[0] for r in rows]  # (3,) views
+    np.testing.assert_array_equal(_gather(flat, (3,)), np.array(flat))
+    assert _gather([], (2,)).shape == (0, 2)
+
+
+def test_blocks_are_the_pass_row_by_row(arm):
+    """blocks() (Pinocchio block by block, the rows' arithmetic once for all) gives every
+    row what a pass of that row alone gives, to the bit, for fewer rows than a block, a
+    whole number of blocks, a remainder, and no rows."""
+    _, x = _states(arm, count=13, seed=11)
+    rows = TermsPass([arm] * 4)
+    for count in (3, 8, 13, 0):
+        got = rows.blocks(x[:count, :2], x[:count, 2:4])
+        assert got.M.shape == (count, 2, 2) and got.J.shape == (count, 2, 2)
+        for i in range(count):
+            one = TermsPass([arm])(x[i : i + 1, :2], x[i : i + 1, 2:4])
+            for name in ("M", "h", "J", "position", "velocity"):
+                np.testing.assert_array_equal(getattr(got, name)[i], getattr(one, name)[0])
+
+
+def test_a_terms_pass_mirrors_m_either_way(arm):
+    """M is read through its transpose (row-order memory) where Pinocchio's is
+    column-order, and directly otherwise: both give Arm.terms's M to the bit."""
+    _, x = _states(arm, count=5, seed=9)
+    through_transpose = TermsPass([arm] * 5)
+    direct = TermsPass([arm] * 5)
+    object.__setattr__(direct, "_transposed", False)
+    direct._M = [data.M for _, data, _ in direct._pins]
+    for terms in (through_transpose, direct):
+        got = terms(x[:, :2], x[:, 2:4])
+        for i in range(5):
+            np.testing.assert_array_equal(got.M[i], arm.terms(x[i, :2], x[i, 2:4]).M)
+
+
 @pytest.mark.parametrize("joints", [LinearJoints(500.0, 1.0), NonlinearJoints()])
 def test_batched_accelerations_are_the_plants(arm, joints):
     from flexarm.batch import _Evaluator  # the stacked joint models of a batch
@@ -347,3 +392,18 @@ def test_outputs_stacked_is_outputs(arm):
     row = observation_row(stacked, 2)
     np.testing.assert_array_equal(row.arm.J, observations[2].arm.J)
     assert row.t == observations[2].t
+
+
+def test_stacked_gain_rows_are_the_broadcasts():
+    """stack_rows (the batch laws' K_v, h, K_p, K_d per run) is np.array of the gains each
+    broadcast to the size, to the bit: scalars, (1,) and (n,) arrays, and a wrong size
+    refused as broadcast_to refuses it."""
+    from flexarm.controllers.base import stack_rows
+
+    values = [np.asarray(35.0), np.array([1.5]), np.array([0.1, -2.0]), np.asarray(1e-300)]
+    want = np.array([np.broadcast_to(v, (2,)) for v in values])
+    got = stack_rows(values, 2)
+    np.testing.assert_array_equal(got, want)
+    assert got.dtype == want.dtype and got.shape == (4, 2)
+    with pytest.raises(ValueError):
+        stack_rows([np.array([1.0, 2.0, 3.0])], 2)
