@@ -136,6 +136,9 @@ class Polyline:
             k = int(np.flatnonzero(lengths == 0)[0])
             raise TrajectoryError(f"points {k} and {k + 1} coincide: {pts[k].tolist()}")
         times = np.concatenate([[0.0], np.cumsum(lengths)]) * (self.duration / lengths.sum())
+        # the last vertex at the duration itself: the product can fall an ulp short, and a
+        # time between it and the duration found no side (__call__ indexed past the last)
+        times[-1] = self.duration
         if np.any(np.diff(times) <= 0):  # a side too short to advance the cumulated time
             k = int(np.flatnonzero(np.diff(times) <= 0)[0])
             raise TrajectoryError(
@@ -150,8 +153,7 @@ class Polyline:
         # [start point p_k, velocity v_k, start time t_k] of side k = j − 1; row 0 (before
         # the start) and row K (from the duration on) hold the first and last vertex at
         # rest (v = 0, so that p_k + (t − t_k) v_k is the vertex itself)
-        edges = times.copy()
-        edges[-1] = self.duration
+        edges = times
         rest = np.zeros((1, pts.shape[1]))
         object.__setattr__(self, "_edges", edges)
         object.__setattr__(self, "_table", np.hstack([

@@ -32,6 +32,20 @@ def test_constant_speed_and_rest_after_the_lap():
     np.testing.assert_allclose(sq(75.0)[0], [6.3, -6.3])
 
 
+def test_the_last_vertex_is_reached_at_the_duration_itself():
+    """Found by the run fuzz: the scaled cumulated lengths ended an ulp short of the
+    duration (0.031249999999999997 for 0.03125), and a time in between found no side:
+    IndexError in every right-hand side there."""
+    sq = square(side=0.01, center=(1.0, 0.03125), duration=0.03125)
+    assert sq.corner_times[-1] == sq.duration == sq.breakpoints[-1]
+    just_before = np.nextafter(sq.duration, 0.0)
+    p, v = sq(just_before)
+    p_s, v_s = sq.sample(np.array([just_before]))
+    np.testing.assert_array_equal(p, p_s[0])
+    np.testing.assert_array_equal(v, v_s[0])
+    np.testing.assert_allclose(p, sq.points[-1], atol=1e-15)
+
+
 def test_velocity_is_derivative_of_position():
     sq = square(side=2.0, center=(1.0, -0.5), duration=8.0)
     t = np.linspace(0.01, 7.99, 500)
