@@ -286,7 +286,7 @@ class TermsPass:
     * ``getFrameJacobian`` updates ``data.oMf[frame]`` itself (``oMi[parent] *
       placement``, the arithmetic of ``updateFramePlacement``; a test holds the positions
       equal to :meth:`Arm.terms`'s), so the placement costs no call of its own;
-    * the rows' arrays are stacked by :func:`_gather`, one ``bytes`` join of their
+    * the rows' arrays are stacked by :func:`_gather`, one ``bytearray`` join of their
       memory (a copy, the same bits as ``np.array`` of the list, ~4× cheaper on
       arrays of a few numbers); CRBA's M (column-major in Pinocchio) is read through
       its transpose, whose memory is in row order, and mirrored from that side;
@@ -438,11 +438,11 @@ def _gather(views: Sequence[np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
     """``np.array(views).reshape(len(views), *shape)`` for arrays of one type and size.
 
     By one ``bytearray`` join of their memory where they are float64 (the first is
-    checked: the callers' arrays all come from one Pinocchio function) and every one is in
-    row order (C-contiguous): the same bytes as ``np.array`` in about a quarter of its
-    time on arrays of a few numbers (``np.array`` inspects every element as a sequence);
-    a test holds both equal. Arrays not in row order go through ``np.array`` (the join
-    refuses them: numpy exports only row-order memory as bytes).
+    checked, not every one: the callers' views are of Pinocchio's memory, float64
+    throughout) and in row order (C-contiguous): the same bytes as ``np.array`` in about a
+    quarter of its time on arrays of a few numbers (``np.array`` inspects every element as
+    a sequence); a test holds both equal. Arrays not in row order go through ``np.array``
+    (the join refuses them: numpy exports only row-order memory as bytes).
     """
     if views and views[0].dtype == np.float64:
         try:

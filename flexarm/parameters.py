@@ -19,8 +19,8 @@ constructors alike.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -122,23 +122,33 @@ def parameters(cls: type) -> dict[str, Parameter]:
     """The declared parameters of a component class, by name, in field order.
 
     A new dict each call (the caller may change it) of the class's :class:`Parameter`
-    objects, which are frozen and made once per class (:func:`_declared`): every component
-    built checks its parameters through here, ~10 times per run of a sweep.
+    objects, which are frozen and made once per dataclass (:func:`_declared`): every
+    component built checks its parameters through here, ~10 times per run of a sweep.
+    A class that is not (yet) a dataclass has none, and is not remembered: ``@dataclass``
+    turns a class into one in place.
     """
+    if not dataclasses.is_dataclass(cls):
+        return {}
     return dict(_declared(cls))
 
 
-@functools.cache
-def _declared(cls: type) -> tuple[tuple[str, Parameter], ...]:
-    """(name, parameter) of each declared field of ``cls`` (empty for a non-dataclass).
+#: :func:`_declared`'s results by class, held no longer than the class.
+_DECLARED: weakref.WeakKeyDictionary[type, tuple[tuple[str, Parameter], ...]] = (
+    weakref.WeakKeyDictionary())
 
-    Cached per class: a dataclass's fields are fixed when the class is made.
+
+def _declared(cls: type) -> tuple[tuple[str, Parameter], ...]:
+    """(name, parameter) of each declared field of the dataclass ``cls``.
+
+    Made once per class (a dataclass's fields are fixed when the class is made).
     """
-    if not dataclasses.is_dataclass(cls):
-        return ()
-    return tuple((f.name, dataclasses.replace(declared, name=f.name))
-                 for f in dataclasses.fields(cls)
-                 if (declared := f.metadata.get(_METADATA_KEY)) is not None)
+    found = _DECLARED.get(cls)
+    if found is None:
+        found = tuple((f.name, dataclasses.replace(declared, name=f.name))
+                      for f in dataclasses.fields(cls)
+                      if (declared := f.metadata.get(_METADATA_KEY)) is not None)
+        _DECLARED[cls] = found
+    return found
 
 
 def flat_parameters(cls: type, prefix: str = "") -> dict[str, Parameter]:

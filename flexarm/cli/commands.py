@@ -105,9 +105,10 @@ def console() -> NoReturn:
     """
     code, args = _command(None)
     if getattr(args, "exits_at_once", False):
-        with contextlib.suppress(OSError):  # a closed pipe: nothing more can be said
-            sys.stdout.flush()
-            sys.stderr.flush()
+        for stream in (sys.stdout, sys.stderr):
+            if stream is not None:  # None: started with the stream closed
+                with contextlib.suppress(OSError, ValueError):  # a closed pipe or file
+                    stream.flush()
         os._exit(code)
     sys.exit(code)
 
@@ -371,10 +372,13 @@ def _simulate(args: argparse.Namespace) -> None:
             result, metrics = scenario.run(progress=progress)
         title = f"{result.controller} controller, {scenario.name} plant"
         with staged_output_dir(out, args.overwrite) as stage:
-            figure.draw(result, stage / "tracking.png", title)
-            write_json(metrics.to_dict(), stage / "metrics.json")
-            write_timeseries(result, stage / "timeseries.csv")
-            figure.wait()
+            try:
+                figure.draw(result, stage / "tracking.png", title)
+                write_json(metrics.to_dict(), stage / "metrics.json")
+                write_timeseries(result, stage / "timeseries.csv")
+                figure.wait()
+            finally:  # stopped before the staging folder is removed or committed
+                figure.close()
             if arm is not None:
                 # inside the staging block: an animation that fails leaves --out as it was
                 _write_animation(args, arm, result, args.html, title)

@@ -97,10 +97,10 @@ def observation_row(obs: Observation, i: int) -> Observation:
 def stack_rows(values: Sequence[Any], size: int) -> np.ndarray:
     """Per-run gains, each a scalar or ``size`` values, as the rows of one (N, size) array.
 
-    ``np.array([np.broadcast_to(v, (size,)) for v in values])`` (a scalar repeated, a
-    (size,) or (1,) array copied; another size raises ValueError), by one row assignment per
-    run, ~10× cheaper than a ``broadcast_to`` each: a batch stacks its laws' gains again
-    whenever runs leave it.
+    The float values of ``np.array([np.broadcast_to(v, (size,)) for v in values])`` for
+    the callers' gains (float scalars, (1,) or (size,) float arrays; a row of another
+    length raises ValueError), by one row assignment per run, ~10× cheaper than a
+    ``broadcast_to`` each: a batch stacks its laws' gains again whenever runs leave it.
     """
     out = np.empty((len(values), size))
     for i, value in enumerate(values):

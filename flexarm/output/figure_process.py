@@ -2,24 +2,31 @@
 
 ``flexarm simulate`` ends with ``tracking.png``. Drawn in the command's own process, after
 the run, the figure cost matplotlib's import (~0.3 s) and a first drawing that loads the
-fonts and builds the mathtext parser (~0.3 s, against ~0.12 s for the same figure drawn
+fonts and builds the mathtext parser (~0.3 s, against ~0.14 s for the same figure drawn
 a second time): a third of the command's ~2 s (docs/performance.md). The run needs no
-matplotlib and the machine has a second core, so :class:`FigureProcess` starts a Python
-process when the command starts. That process imports matplotlib and draws a throw-away
-tracking figure with the same texts while the run integrates, then waits for the run on
-its standard input. The command sends the result (:meth:`FigureProcess.draw`), writes
+matplotlib, so where a second core is free :class:`FigureProcess` starts a Python process when
+the command starts. That process imports matplotlib and draws a throw-away tracking
+figure with the same texts while the run integrates, then waits for the run on its
+standard input. The command sends the result (:meth:`FigureProcess.draw`), writes
 ``metrics.json`` and ``timeseries.csv`` meanwhile, and waits for the figure
 (:meth:`FigureProcess.wait`) before it commits its output folder.
 
 The figure is the one :func:`flexarm.output.figures.plot_tracking` draws (the process
-calls it; a test holds the two PNGs equal pixel for pixel). It is drawn in this process
+calls it; a test holds the two PNGs equal byte for byte). It is drawn in this process
 instead where a second process would not pay: matplotlib's Agg backend is already
-imported here (a notebook, a test session: there is no import to hide), this process may
-use one core only, or the second process cannot be started.
+imported here (a notebook, a test session: there is no import to hide), or fewer than
+two cores are free, one for the command and one for the second process (one core only,
+or a busy machine). The environment
+variable ``FLEXARM_FIGURE_PROCESS`` overrides the rule: ``1`` for a second process, ``0``
+for none. Where the second process fails for any reason but the figure's own
+:class:`~flexarm.errors.ExportError` (its interpreter does not start, an import fails,
+no answer in time), the figure is drawn here.
 
-The second process ignores Ctrl-C (the command stops it on every way out,
-:meth:`FigureProcess.close`) and exits when its standard input closes, so it does not
-outlive a command that was killed.
+The second process ignores Ctrl-C; the command stops it on every way out
+(:meth:`FigureProcess.close`, before its staging folder is removed or committed). A
+command killed with SIGKILL cannot: the second process then exits when its standard input
+closes, which it reads once its warm-up is done (~0.8 s after it starts), or, if the run
+had been sent, once the figure is written into the dead command's staging folder.
 """
 
 from __future__ import annotations
@@ -30,33 +37,82 @@ import pickle
 import signal
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 from types import TracebackType
+from typing import NoReturn
 
 import numpy as np
 
 from flexarm.errors import ExportError
 from flexarm.simulate import SimulationResult
 
-#: What the second process prints once the figure is written.
-_DONE = b"done\n"
+#: What the second process prints last: the figure is written, or why it is not.
+_DONE = "done"
+_ERROR = "error "
+#: ``FLEXARM_FIGURE_PROCESS``: "1" a second process wherever one can start, "0" never;
+#: unset, the rule of :func:`_pays`.
+_VARIABLE = "FLEXARM_FIGURE_PROCESS"
 
 
-def _second_core() -> bool:
-    """Whether this process may run on more than one core."""
+def _cores() -> int:
+    """How many cores this process may run on."""
     try:
-        return len(os.sched_getaffinity(0)) > 1
+        return len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
-        return (os.cpu_count() or 1) > 1
+        return os.cpu_count() or 1
+
+
+def _others_running() -> float:
+    """How many other processes run now.
+
+    Linux's count of runnable tasks (``/proc/loadavg``), less this process; elsewhere the
+    1-minute load average. The instantaneous count, because the average lags: it stays
+    near 1 for a minute after a job has ended.
+    """
+    try:
+        with open("/proc/loadavg", encoding="ascii") as loadavg:
+            return int(loadavg.read().split()[3].split("/")[0]) - 1
+    except (OSError, IndexError, ValueError):  # pragma: no cover - not Linux
+        return os.getloadavg()[0]
+
+
+def _pays() -> bool:
+    """Whether a second process would pay.
+
+    It does where matplotlib's Agg backend is not imported here and two cores are free,
+    one for this process and one for the second (measured: with both cores of the
+    2-core machine busy, the second process's ~0.8 s of imports and warm-up slowed the
+    command down instead).
+    """
+    if "matplotlib.backends.backend_agg" in sys.modules:
+        return False
+    return _cores() - _others_running() >= 2
+
+
+def _separate() -> bool:
+    """Whether to draw in a second process: ``FLEXARM_FIGURE_PROCESS``, else :func:`_pays`.
+
+    Raises:
+        ExportError: the variable is set to anything but "0" or "1".
+    """
+    choice = os.environ.get(_VARIABLE, "")
+    if choice not in ("", "0", "1"):
+        raise ExportError(f"{_VARIABLE} must be 0 or 1 or unset, got {choice!r}")
+    if not sys.executable or getattr(sys, "frozen", False):
+        return False  # no interpreter to start (an embedded or frozen application)
+    return choice == "1" or (choice == "" and _pays())
 
 
 class FigureProcess:
     """The process that draws ``flexarm simulate``'s tracking figure (a context manager).
 
     Start it before the run; :meth:`draw` once the run is done; :meth:`wait` before the
-    output is committed. Without a second process (see the module's docstring)
-    :meth:`draw` draws here and :meth:`wait` returns at once.
+    output is committed; :meth:`close` (or the end of the ``with`` block) before the
+    output folder is removed or committed. Without a second process (see the module's
+    docstring) :meth:`draw` draws here and :meth:`wait` returns at once; where the second
+    process fails for any reason but the figure's own :class:`ExportError` (it could not
+    start its interpreter, import, or answer within :meth:`wait`'s time), :meth:`wait`
+    draws here instead.
     """
 
     def __init__(self, separate: bool | None = None) -> None:
@@ -64,27 +120,30 @@ class FigureProcess:
 
         Args:
             separate: True for a second process, False to draw here, None (the default)
-                for a second process unless matplotlib's Agg backend is imported here or
-                this process may use one core only.
+                for ``FLEXARM_FIGURE_PROCESS``'s choice or, unset, a second process
+                unless matplotlib's Agg backend is imported here or fewer than two
+                cores are free.
+
+        Raises:
+            ExportError: ``FLEXARM_FIGURE_PROCESS`` is not 0, 1 or unset.
         """
         self._process: subprocess.Popen[bytes] | None = None
-        if separate is None:
-            separate = "matplotlib.backends.backend_agg" not in sys.modules and _second_core()
-        if not separate:
+        self._request: tuple[SimulationResult, Path, str] | None = None
+        if not (_separate() if separate is None else separate):
             return
-        # the process imports flexarm from its own path, else from where this one found it
-        # (appended: a folder put first would shadow the standard library's modules)
-        source = str(Path(__file__).resolve().parents[2])
-        code = ("import sys; s = sys.argv[1]; s in sys.path or sys.path.append(s); "
-                "from flexarm.output.figure_process import _serve; sys.exit(_serve())")
-        # its errors go to a file: a pipe nobody reads until the end could fill and block it
-        self._errors = tempfile.TemporaryFile()
+        # the process finds its modules where this one does: this process's sys.path (not
+        # the working folder that ``-c`` would put first, nor the default path, where
+        # another flexarm may be installed)
+        code = ("import sys; sys.path[:] = sys.argv[1:]; "
+                "from flexarm.output.figure_process import _serve; _serve()")
+        # its standard error is not read: a failure other than the figure's ExportError
+        # makes wait() draw here, which raises this process's own error if there is one
         try:
             self._process = subprocess.Popen(
-                [sys.executable, "-c", code, source],
-                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._errors)
-        except OSError:  # drawn here
-            self._errors.close()
+                [sys.executable, "-c", code, *sys.path], stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+        except (OSError, ValueError, TypeError):
+            pass  # drawn here
 
     @property
     def separate(self) -> bool:
@@ -97,10 +156,9 @@ class FigureProcess:
         Raises:
             ExportError: drawn here, and the figure cannot be written.
         """
+        self._request = (result, Path(path), title)
         if self._process is None:
-            from flexarm.output.figures import plot_tracking
-
-            plot_tracking(result, path, title)
+            _draw_here(result, Path(path), title)
             return
         assert self._process.stdin is not None
         # the result without what does not pickle (the plant, the path, read-only mappings)
@@ -110,25 +168,39 @@ class FigureProcess:
             pickle.dump((sent, Path(path), title), self._process.stdin,
                         protocol=pickle.HIGHEST_PROTOCOL)
             self._process.stdin.close()
-        except OSError:  # the process died: wait() says why
+        except OSError:  # the process died: wait() draws here
             pass
 
     def wait(self) -> None:
         """Wait until the figure is written.
 
+        The second process has 60 s plus 0.1 ms per sample (a generous bound on drawing
+        a million samples); past that, or if it died or answered anything but its
+        protocol, it is stopped and the figure drawn here.
+
         Raises:
-            ExportError: the second process could not write it (its last line of error).
+            ExportError: the figure cannot be written (the second process's reason, or
+                this process's when drawn here).
         """
-        if self._process is None:
+        if self._process is None or self._request is None:
             return
+        result, path, title = self._request
         assert self._process.stdout is not None
-        out = self._process.stdout.read()  # until the process ends
-        self._process.wait()
-        if self._process.returncode != 0 or out != _DONE:
-            self._errors.seek(0)
-            lines = self._errors.read().decode(errors="replace").strip().splitlines()
-            reason = lines[-1] if lines else f"exit status {self._process.returncode}"
-            raise ExportError(f"the tracking figure: {reason}")
+        try:
+            # its answer is a line (a pipe holds it whole): waiting first cannot block it
+            self._process.wait(timeout=60.0 + 1e-4 * result.t.size)
+            answer = self._process.stdout.read().decode(errors="replace").strip()
+        except subprocess.TimeoutExpired:
+            answer = ""
+        last = answer.splitlines()[-1] if answer else ""
+        if last == _DONE and self._process.returncode == 0:
+            return
+        if last.startswith(_ERROR):
+            raise ExportError(last[len(_ERROR):])
+        self.close()
+        for stray in path.parent.glob(f".{path.name}.*.tmp"):  # of a process killed while
+            stray.unlink(missing_ok=True)                     # writing (atomic_path)
+        _draw_here(result, path, title)
 
     def close(self) -> None:
         """Stop the second process if it still runs (the command ends, whichever way)."""
@@ -137,7 +209,7 @@ class FigureProcess:
         if self._process.poll() is None:
             self._process.kill()
             self._process.wait()
-        for pipe in (self._process.stdin, self._process.stdout, self._errors):
+        for pipe in (self._process.stdin, self._process.stdout):
             if pipe is not None:
                 pipe.close()
 
@@ -147,6 +219,12 @@ class FigureProcess:
     def __exit__(self, kind: type[BaseException] | None, value: BaseException | None,
                  trace: TracebackType | None) -> None:
         self.close()
+
+
+def _draw_here(result: SimulationResult, path: Path, title: str) -> None:
+    from flexarm.output.figures import plot_tracking
+
+    plot_tracking(result, path, title)
 
 
 def _warm_up() -> None:
@@ -172,23 +250,24 @@ def _warm_up() -> None:
     tracking_figure(result, "warm-up").savefig(io.BytesIO(), format="png", dpi=_DPI)
 
 
-def _serve() -> int:
-    """The second process: warm up, read (result, path, title), write the figure."""
+def _serve() -> NoReturn:
+    """The second process: warm up, read (result, path, title), write the figure.
+
+    Its last line on standard output is ``done`` or ``error`` and the figure's
+    :class:`ExportError`; then it exits at once (the interpreter's teardown, ~0.1 s with
+    matplotlib and Pinocchio loaded, would only keep the command waiting).
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the command stops this process
     _warm_up()
     try:
         result, path, title = pickle.load(sys.stdin.buffer)
     except EOFError:  # the command ended before its run did
-        return 0
-    from flexarm.output.figures import plot_tracking
-
+        os._exit(0)
     try:
-        plot_tracking(result, path, title)
+        _draw_here(result, path, title)
+        answer = _DONE
     except ExportError as exc:
-        print(exc, file=sys.stderr)
-        return 1
-    sys.stdout.buffer.write(_DONE)
+        answer = f"{_ERROR}{exc}".replace("\n", " ")
+    sys.stdout.write(f"\n{answer}\n")
     sys.stdout.flush()
-    # the figure is written and closed: the interpreter's teardown (~0.1 s with
-    # matplotlib and Pinocchio loaded) would only keep the command waiting
     os._exit(0)

@@ -349,7 +349,7 @@ def test_a_failed_simulate_leaves_the_output_folder_as_it_was(tmp_path, capsys, 
 
     monkeypatch.setattr("flexarm.output.figures.plot_tracking", broken)
     # drawn in this process, where the patch holds (the second process has its own test)
-    monkeypatch.setattr("flexarm.output.figure_process._second_core", lambda: False)
+    monkeypatch.setenv("FLEXARM_FIGURE_PROCESS", "0")
     out = tmp_path / "run"
     assert main(["simulate", "--duration", "0.5", "--out", str(out)]) == 2
     assert "disk full" in capsys.readouterr().err

@@ -90,9 +90,11 @@ def test_sigterm_while_animate_writes_leaves_no_temporary_file(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_sigterm_during_the_run_exits_143(tmp_path):
+def test_sigterm_during_the_run_exits_143(tmp_path, monkeypatch):
     """SIGTERM while integrating (before anything is written); the process that waits to
-    draw the figure (flexarm.output.figure_process) is stopped with the command."""
+    draw the figure (flexarm.output.figure_process, forced on a busy or 1-core machine)
+    is stopped with the command."""
+    monkeypatch.setenv("FLEXARM_FIGURE_PROCESS", "1")
     proc = _cli("simulate", "--controller", "pd", "--duration", "3000", "--out", "out",
                 cwd=tmp_path)
     start = time.monotonic()

@@ -1,8 +1,9 @@
 """The tracking figure drawn by a second process (flexarm.output.figure_process).
 
-The second process must write the figure :func:`plot_tracking` writes here, report its
-errors as one line, and never outlive the command; the rule that decides whether a
-second process is used is tested on its own.
+The second process must write the figure :func:`plot_tracking` writes here, report the
+figure's errors as one ExportError, leave the figure to this process when it fails
+otherwise, and never outlive the command; the rule that decides whether a second process
+is used is tested on its own.
 """
 
 from __future__ import annotations
@@ -32,17 +33,23 @@ def result():
     return load_scenario("nominal").with_values("simulation", duration=8.0).run()[0]
 
 
+def _drawn_there(result, path, title) -> bool:
+    with FigureProcess(separate=True) as figure:
+        assert figure.separate
+        figure.draw(result, path, title)
+        figure.wait()
+        return figure._process is not None and figure._process.returncode == 0
+
+
 def test_the_second_process_writes_the_figure_drawn_here(result, tmp_path):
     """The same PNG, byte for byte, as plot_tracking in this process (pixels checked too,
     so that a difference in metadata alone would still say what differs)."""
     here, there = tmp_path / "here.png", tmp_path / "there.png"
     plot_tracking(result, here, "fuzzy controller, nominal plant")
-    with FigureProcess(separate=True) as figure:
-        assert figure.separate
-        figure.draw(result, there, "fuzzy controller, nominal plant")
-        figure.wait()
+    assert _drawn_there(result, there, "fuzzy controller, nominal plant")
     assert np.array_equal(matplotlib.image.imread(here), matplotlib.image.imread(there))
     assert here.read_bytes() == there.read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["here.png", "there.png"]
 
 
 def test_a_run_without_gains_is_drawn_alike(tmp_path):
@@ -52,31 +59,36 @@ def test_a_run_without_gains_is_drawn_alike(tmp_path):
                       duration=2.0)
     here, there = tmp_path / "here.png", tmp_path / "there.png"
     plot_tracking(result, here, "pd")
-    with FigureProcess(separate=True) as figure:
-        figure.draw(result, there, "pd")
-        figure.wait()
+    assert _drawn_there(result, there, "pd")
     assert here.read_bytes() == there.read_bytes()
     assert matplotlib.image.imread(there).shape[1] < 1300  # two panels of 5.2 in at 110 dpi
 
 
-def test_an_error_of_the_second_process_is_one_export_error(result, tmp_path):
-    folder = tmp_path / "read-only"
-    folder.mkdir()
-    folder.chmod(0o500)
-    if os.access(folder, os.W_OK):  # root writes anywhere
-        folder.chmod(0o700)
-        (tmp_path / "file").write_text("")
-        target = tmp_path / "file" / "tracking.png"  # a folder that is a file
-    else:
-        target = folder / "tracking.png"
+def test_the_figures_error_in_the_second_process_is_one_export_error(result, tmp_path):
+    (tmp_path / "file").write_text("")
+    target = tmp_path / "file" / "tracking.png"  # a folder that is a file
     with FigureProcess(separate=True) as figure:
         figure.draw(result, target, "t")
-        with pytest.raises(ExportError, match=r"^the tracking figure: cannot write .*tracking"):
+        with pytest.raises(ExportError, match=r"^cannot write .*file/tracking\.png: "):
             figure.wait()
-    assert not target.exists()
+    assert (tmp_path / "file").read_text() == ""
 
 
-def test_the_second_process_ends_with_the_command(result):
+def test_a_second_process_that_fails_otherwise_leaves_the_figure_to_this_one(
+        result, tmp_path, monkeypatch):
+    """An interpreter that exits at once without a word (/bin/true in place of Python):
+    the figure is drawn here, the same bytes."""
+    here, there = tmp_path / "here.png", tmp_path / "there.png"
+    plot_tracking(result, here, "t")
+    monkeypatch.setattr(sys, "executable", "/bin/true")
+    with FigureProcess(separate=True) as figure:
+        assert figure.separate
+        figure.draw(result, there, "t")
+        figure.wait()
+    assert here.read_bytes() == there.read_bytes()
+
+
+def test_the_second_process_ends_with_the_command():
     """Closed before the run was sent (the run failed): the process is stopped and reaped."""
     figure = FigureProcess(separate=True)
     pids = child_pids(os.getpid())
@@ -85,7 +97,7 @@ def test_the_second_process_ends_with_the_command(result):
     assert not child_pids(os.getpid()) & pids
 
 
-def test_the_second_process_exits_when_the_command_is_killed(tmp_path):
+def test_the_second_process_exits_when_the_command_is_killed():
     """SIGKILL leaves the command no way out: the process sees its input close, and exits."""
     code = ("from flexarm.output.figure_process import FigureProcess; import sys, time; "
             "f = FigureProcess(separate=True); print(f._process.pid, flush=True); time.sleep(60)")
@@ -112,14 +124,47 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def test_the_figure_is_drawn_here_where_a_second_process_would_not_pay(monkeypatch):
-    """matplotlib's Agg backend imported here (this test session) or one core only."""
+def test_the_rule_and_the_variable(monkeypatch):
+    """A second process where matplotlib's Agg backend is not imported and two cores are
+    free (one for the command, one for it); FLEXARM_FIGURE_PROCESS overrides the rule."""
     import matplotlib.backends.backend_agg  # noqa: F401
 
-    assert not FigureProcess().separate
+    monkeypatch.delenv("FLEXARM_FIGURE_PROCESS", raising=False)
+    monkeypatch.setattr(figure_process, "_cores", lambda: 2)
+    monkeypatch.setattr(figure_process, "_others_running", lambda: 0)
+    assert not figure_process._separate()  # imported here: no import to hide
     monkeypatch.delitem(sys.modules, "matplotlib.backends.backend_agg")
-    monkeypatch.setattr(figure_process, "_second_core", lambda: False)
-    assert not FigureProcess().separate
-    monkeypatch.setattr(figure_process, "_second_core", lambda: True)
-    with FigureProcess() as figure:
-        assert figure.separate
+    assert figure_process._separate()
+    monkeypatch.setattr(figure_process, "_others_running", lambda: 1)
+    assert not figure_process._separate()  # one core busy with another job
+    monkeypatch.setattr(figure_process, "_cores", lambda: 1)
+    monkeypatch.setattr(figure_process, "_others_running", lambda: 0)
+    assert not figure_process._separate()  # one core
+    monkeypatch.setenv("FLEXARM_FIGURE_PROCESS", "1")
+    assert figure_process._separate()
+    monkeypatch.setenv("FLEXARM_FIGURE_PROCESS", "0")
+    monkeypatch.setattr(figure_process, "_cores", lambda: 2)
+    assert not figure_process._separate()
+    monkeypatch.setenv("FLEXARM_FIGURE_PROCESS", "yes")
+    with pytest.raises(ExportError, match="FLEXARM_FIGURE_PROCESS must be 0 or 1 or unset, "
+                                          "got 'yes'"):
+        FigureProcess()
+    monkeypatch.setenv("FLEXARM_FIGURE_PROCESS", "1")
+    monkeypatch.setattr(sys, "executable", "")
+    assert not figure_process._separate()  # no interpreter to start
+
+
+def test_a_busy_process_is_counted():
+    """A process spinning on a core is another runnable one (``/proc/loadavg``'s count is
+    instantaneous, so the most of a few readings)."""
+    spin = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.3)
+        readings = []
+        for _ in range(20):
+            readings.append(figure_process._others_running())
+            time.sleep(0.01)
+        assert max(readings) >= 1, readings
+    finally:
+        spin.kill()
+        spin.wait()
