@@ -394,15 +394,19 @@ def bench_commands() -> dict[str, Any]:
                                                     str(Path(tmp) / f"{label}sweep")])
     numbers["sweep_speedup"] = numbers["baseline_sweep_wall_s"] / numbers["sweep_wall_s"]
     # the floor under `flexarm simulate`: a fresh process that only imports the libraries
-    # the command needs (integrator, compiled kernel, figure), best of 3
-    libraries = ("import numpy, pinocchio, scipy.integrate, numba, matplotlib.figure, "
-                 "matplotlib.backends.backend_agg")
-    floor = []
-    for _ in range(3):
-        start = time.perf_counter()
-        subprocess.run([sys.executable, "-c", libraries], check=True)
-        floor.append(time.perf_counter() - start)
-    numbers["cli_import_floor_s"] = min(floor)
+    # the command needs (integrator, compiled kernel, figure), best of 3; and those on the
+    # command's own path (the figure's are imported by its second process meanwhile,
+    # flexarm.output.figure_process)
+    for key, libraries in (
+            ("cli_import_floor_s", "import numpy, pinocchio, scipy.integrate, numba, "
+                                   "matplotlib.figure, matplotlib.backends.backend_agg"),
+            ("cli_path_import_floor_s", "import numpy, pinocchio, scipy.integrate, numba")):
+        floor = []
+        for _ in range(3):
+            start = time.perf_counter()
+            subprocess.run([sys.executable, "-c", libraries], check=True)
+            floor.append(time.perf_counter() - start)
+        numbers[key] = min(floor)
     return numbers
 
 
