@@ -427,10 +427,8 @@ class _ClosedLoop:
         self.perturbations = perturbations
         self.min_step, self.method = min_step, method
         self.max_evaluations = max_evaluations
-        # rhs calls _checkpoint at _next_check: the next window's end or the budget's
         self._next_window, self._t_check = _WINDOW, 0.0
-        self._next_check = _WINDOW if max_evaluations is None else min(_WINDOW,
-                                                                      max_evaluations + 1)
+        self._schedule_checkpoint()
         self.reference = reference
         self.A, self.B = reference.matrices(plant.arm.task.dim)
         self.n_plant = plant.state_size
@@ -460,10 +458,12 @@ class _ClosedLoop:
                                                  self.plant))
         if self.evaluations >= self._next_window:
             self._check_progress(t, x)
-        if self.max_evaluations is not None:
-            self._next_check = min(self._next_window, self.max_evaluations + 1)
-        else:
-            self._next_check = self._next_window
+        self._schedule_checkpoint()
+
+    def _schedule_checkpoint(self) -> None:
+        """rhs calls :meth:`_checkpoint` at ``_next_check``: the window's end or the budget's."""
+        self._next_check = (self._next_window if self.max_evaluations is None
+                            else min(self._next_window, self.max_evaluations + 1))
 
     def _check_progress(self, t: float, x: np.ndarray) -> None:
         """Stop a run whose step size collapsed (see ``DEFAULT_MIN_STEP``)."""

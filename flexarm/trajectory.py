@@ -120,7 +120,6 @@ class Polyline:
     _times: np.ndarray = field(init=False, repr=False, compare=False)
     _velocities: np.ndarray = field(init=False, repr=False, compare=False)
     _time_list: list[float] = field(init=False, repr=False, compare=False)
-    _edges: np.ndarray = field(init=False, repr=False, compare=False)
     _table: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -149,17 +148,15 @@ class Polyline:
         object.__setattr__(self, "_times", times)
         object.__setattr__(self, "_velocities", np.diff(pts, axis=0) / np.diff(times)[:, None])
         object.__setattr__(self, "_time_list", times.tolist())
-        # sample()'s tables: times in [edges[j], edges[j + 1]) read row j of the table,
-        # [start point p_k, velocity v_k, start time t_k] of side k = j − 1; row 0 (before
-        # the start) and row K (from the duration on) hold the first and last vertex at
-        # rest (v = 0, so that p_k + (t − t_k) v_k is the vertex itself)
-        edges = times
+        # sample()'s table: times in [times[j − 1], times[j]) read row j, [start point p_k,
+        # velocity v_k, start time t_k] of side k = j − 1; row 0 (before the start) and
+        # row K (from the duration, times[-1], on) hold the first and last vertex at rest
+        # (v = 0, so that p_k + (t − t_k) v_k is the vertex itself)
         rest = np.zeros((1, pts.shape[1]))
-        object.__setattr__(self, "_edges", edges)
         object.__setattr__(self, "_table", np.hstack([
             np.vstack([pts[:1], pts[:-1], pts[-1:]]),
             np.vstack([rest, self._velocities, rest]),
-            np.concatenate([[0.0], times[:-1], [self.duration]])[:, None]]))
+            np.concatenate([[0.0], times])[:, None]]))
 
     @property
     def dim(self) -> int:
@@ -183,7 +180,7 @@ class Polyline:
         # row of the tables per time (__post_init__); it runs in every right-hand side of
         # a batch (flexarm.batch), so it is one search, one gather and three operations
         m = self.points.shape[1]
-        row = self._table[np.searchsorted(self._edges, t, side="right")]
+        row = self._table[np.searchsorted(self._times, t, side="right")]
         v = row[:, m : 2 * m]
         return row[:, :m] + (t - row[:, 2 * m])[:, None] * v, v
 
