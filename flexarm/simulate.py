@@ -67,6 +67,7 @@ _SAMPLE_CHUNK = 10_000  # samples whose stacked observation is held at once
 _RTOL_FLOOR = 100 * np.finfo(float).eps  # scipy raises a smaller rtol to this, warning
 _BLOW_UP = 1e6  # any state entry beyond this magnitude (rad, rad/s, m, m/s) is divergence
 _BLOW_UP_SQUARED = _BLOW_UP**2
+_MIN_PIECE_ULPS = 16  # a shorter piece between breakpoints is merged (see _cuts)
 
 
 @dataclass(frozen=True)
@@ -288,10 +289,10 @@ def simulate(
         sol = solve_ivp(
             closed_loop.rhs, (a, b), x, method=method, rtol=rtol, atol=atol, t_eval=t_eval
         )
-        if sol.status != 0:
+        if sol.status != 0:  # the last output reached, or the piece's start before any
+            t_last, x_last = (sol.t[-1], sol.y[:, -1]) if sol.t.size else (a, x)
             raise SimulationError(
-                _failure(f"the integrator failed ({sol.message})", sol.t[-1], sol.y[:, -1], plant)
-            )
+                _failure(f"the integrator failed ({sol.message})", t_last, x_last, plant))
         keep = inside.size
         pieces_t.append(sol.t[:keep])
         pieces_x.append(sol.y[:, :keep].T)
@@ -405,8 +406,25 @@ def _prepare(
 
     samples = np.linspace(0.0, duration, intervals + 1)
     switches = desired.breakpoints + (perturbations.breakpoints if perturbations else ())
-    cuts = [0.0] + sorted({b for b in switches if 0.0 < b < duration}) + [duration]
-    return _Prepared(closed_loop, x0, samples, cuts, method, duration, rtol, atol)
+    return _Prepared(closed_loop, x0, samples, _cuts(switches, duration), method, duration,
+                     rtol, atol)
+
+
+def _cuts(switches: tuple[float, ...], duration: float) -> list[float]:
+    """Where the run's pieces start and end: 0, the switches inside (0, duration), duration.
+
+    A switch within ``_MIN_PIECE_ULPS`` ulps of the previous cut or of the end is dropped,
+    its piece merged into the neighbour's: LSODA (ODEPACK) rejects an output time that
+    close to its start ("Illegal input", measured for pieces of 1-3 ulps), and such a
+    piece arises from float sums (the square's third corner at 44.99999999999999 s of a
+    45 s run). Moving a restart by a few ulps of t changes nothing but rounding.
+    """
+    cuts = [0.0]
+    for b in sorted({b for b in switches if 0.0 < b < duration}):
+        if (b - cuts[-1] > _MIN_PIECE_ULPS * np.spacing(b)
+                and duration - b > _MIN_PIECE_ULPS * np.spacing(duration)):
+            cuts.append(b)
+    return [*cuts, duration]
 
 
 class _ClosedLoop:

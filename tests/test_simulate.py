@@ -96,6 +96,46 @@ def test_divergence_reports_time_and_state(nominal):
         simulate(nominal, Exploding(), square(), duration=2.0)
 
 
+@pytest.mark.parametrize("method", ["LSODA", "RK45"])
+def test_a_corner_ulps_before_the_end_runs(nominal, method):
+    """A corner 1 ulp before the run's end (square(duration=4.0)'s first corner is at
+    0.9999999999999999 s): LSODA rejected the 1-ulp last piece ("Illegal input"), and
+    the failure's report then raised IndexError; `flexarm simulate --controller pd
+    --duration 45` did so on the default square (third corner 44.99999999999999 s)."""
+    trajectory = square(duration=4.0)
+    corner = trajectory.breakpoints[0]
+    assert 0 < 1.0 - corner <= np.spacing(1.0)
+    result = simulate(nominal, FuzzyAdaptiveController(), trajectory, duration=1.0,
+                      method=method)
+    assert result.t[-1] == 1.0 and result.method == method
+    assert np.all(np.isfinite(result.y))
+
+
+def test_close_breakpoints_make_one_cut():
+    """Pieces of fewer than 16 ulps are merged into their neighbour; others are kept."""
+    from flexarm.simulate import _cuts
+
+    b = 0.75
+    assert _cuts((b, np.nextafter(b, 1.0), 0.5, 0.0, 3.0), 1.0) == [0.0, 0.5, b, 1.0]
+    assert _cuts((b, b + 64 * np.spacing(b)), 1.0) == [0.0, b, b + 64 * np.spacing(b), 1.0]
+    assert _cuts((1.0 - 3 * np.spacing(1.0),), 1.0) == [0.0, 1.0]
+
+
+def test_an_integrator_failure_before_the_first_output_is_reported(nominal, monkeypatch):
+    """A failure before any output time (sol.t empty) names the piece's start."""
+    import scipy.integrate
+    from scipy.integrate._ivp.ivp import OdeResult
+
+    def failing(fun, t_span, y0, **kwargs):
+        return OdeResult(t=np.empty(0), y=np.empty((len(y0), 0)), status=-1,
+                         message="a failure")
+
+    monkeypatch.setattr(scipy.integrate, "solve_ivp", failing)
+    with pytest.raises(SimulationError, match=r"the integrator failed \(a failure\) at t = "
+                                              r"0 s: q = \["):
+        simulate(nominal, FuzzyAdaptiveController(), square(), duration=1.0)
+
+
 class Relay(PassiveController):
     """τ = −50 sign(q̇_m) (+5 N·m on joint 1): slides on q̇_m = 0, a discontinuous RHS."""
 
