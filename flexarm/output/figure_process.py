@@ -164,10 +164,10 @@ class FigureProcess:
         # the result without what does not pickle (the plant, the path, read-only mappings)
         sent = dataclasses.replace(result, plant=None, trajectory=None,
                                    logs=dict(result.logs), perturbations={})
-        try:
+        try:  # flushed, not closed: wait()'s communicate closes it
             pickle.dump((sent, Path(path), title), self._process.stdin,
                         protocol=pickle.HIGHEST_PROTOCOL)
-            self._process.stdin.close()
+            self._process.stdin.flush()
         except OSError:  # the process died: wait() draws here
             pass
 
@@ -185,13 +185,14 @@ class FigureProcess:
         if self._process is None or self._request is None:
             return
         result, path, title = self._request
-        assert self._process.stdout is not None
         try:
-            # its answer is a line (a pipe holds it whole): waiting first cannot block it
-            self._process.wait(timeout=60.0 + 1e-4 * result.t.size)
-            answer = self._process.stdout.read().decode(errors="replace").strip()
+            # communicate, not wait: wait(timeout) polls at intervals that grow to 50 ms,
+            # which the command would spend idle after the figure is written (measured
+            # 25 ms on average); communicate returns when the answer's end arrives
+            raw = self._process.communicate(timeout=60.0 + 1e-4 * result.t.size)[0]
         except subprocess.TimeoutExpired:
-            answer = ""
+            raw = b""
+        answer = raw.decode(errors="replace").strip()
         last = answer.splitlines()[-1] if answer else ""
         if last == _DONE and self._process.returncode == 0:
             return
