@@ -370,15 +370,18 @@ class TermsPass:
         return self._terms(dq, jacobians, stored)
 
     def _pass(self, q: np.ndarray, dq: np.ndarray, jacobians: list[np.ndarray],
-              stored: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]) -> None:
+              stored: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]],
+              kinematics: bool = False) -> None:
         """Pinocchio at rows 0..N−1 (N <= len(self)), its results appended.
 
         Each row's frame Jacobian goes to ``jacobians``; copies of the N rows' M (as
         stored, see ``_transposed``), C q̇ + g and frame position, one array each, to
-        ``stored``.
+        ``stored``. With ``kinematics``, Pinocchio's ``computeJointJacobians`` in place of
+        ``computeAllTerms`` (the forward kinematics and joint Jacobians of its forward
+        pass: the same bits of J and the placement, tested; ``computeFrameJacobian`` is
+        cheaper but rounds otherwise on a 6-joint arm), and only the positions are stored.
         """
         count, n = q.shape
-        compute, jacobian = pin.computeAllTerms, pin.getFrameJacobian
         frame = _LOCAL_WORLD_ALIGNED
         full = count == len(self._pins)
         # Pinocchio reads row i from views made once into two buffers, filled here by one
@@ -387,7 +390,15 @@ class TermsPass:
         pins = self._pins if full else self._pins[:count]
         q_rows = self._q_rows if full else self._q_rows[:count]
         dq_rows = self._dq_rows if full else self._dq_rows[:count]
-        keep = jacobians.append
+        keep, jacobian = jacobians.append, pin.getFrameJacobian
+        if kinematics:
+            joints = pin.computeJointJacobians
+            for (model, data, fid), qi in zip(pins, q_rows, strict=True):
+                joints(model, data, qi)
+                keep(jacobian(model, data, fid, frame))
+            stored[2].append(_gather(self._p if full else self._p[:count], (3,)))
+            return
+        compute = pin.computeAllTerms
         for (model, data, fid), qi, dqi in zip(pins, q_rows, dq_rows, strict=True):
             compute(model, data, qi, dqi)
             keep(jacobian(model, data, fid, frame))
@@ -397,8 +408,14 @@ class TermsPass:
 
     def _terms(self, dq: np.ndarray, jacobians: list[np.ndarray],
                stored: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]) -> ArmTerms:
-        """The :class:`ArmTerms` of the rows :meth:`_pass` went through, at velocities dq."""
+        """The :class:`ArmTerms` of the rows :meth:`_pass` went through, at velocities dq.
+
+        M and h are NaN where the pass was kinematic (nothing stored for them).
+        """
         n = dq.shape[1]
+        if not stored[0]:
+            stored = ([np.full((dq.shape[0], n, n), np.nan)], [np.full(dq.shape, np.nan)],
+                      stored[2])
         M, h, p = (parts[0] if len(parts) == 1 else np.concatenate(parts) for parts in stored)
         # (a single joint's Jacobian comes back 1-D: (6,) rows gathered as (6, 1))
         J6 = _gather(jacobians, (6, n))
@@ -418,19 +435,26 @@ class TermsPass:
             velocity = velocity + J[:, :, k] * dq[:, None, k]
         return ArmTerms(M, h, J, position, velocity)
 
-    def blocks(self, q: np.ndarray, dq: np.ndarray) -> ArmTerms:
+    def blocks(self, q: np.ndarray, dq: np.ndarray, kinematics: bool = False) -> ArmTerms:
         """:meth:`__call__` for any number of rows, Pinocchio ``len(self)`` rows at a time.
 
         For a pass whose rows are all one arm (the output samples of a run): row i of
         the result is at (q[i], q̇[i]), whichever block it falls in. Each block's M, h and
         position are copied out of Pinocchio's memory before the next block overwrites it;
         the Jacobians (new arrays) and the arithmetic on the rows are done once, for all.
+
+        Args:
+            q: link positions [rad], (N, n).
+            dq: link velocities [rad/s], (N, n).
+            kinematics: only J, position and velocity (M and h are NaN), by Pinocchio's
+                kinematics alone: 0.56 against 1.22 µs a row for the note's arm, 0.75
+                against 2.75 for the UR5.
         """
         size = len(self._pins)
         jacobians: list[np.ndarray] = []
         stored: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]] = ([], [], [])
         for k in range(0, max(len(q), 1), size):  # (no rows: one empty pass)
-            self._pass(q[k : k + size], dq[k : k + size], jacobians, stored)
+            self._pass(q[k : k + size], dq[k : k + size], jacobians, stored, kinematics)
         return self._terms(dq, jacobians, stored)
 
 

@@ -429,6 +429,7 @@ class _State:
         self.atol = np.array([p.atol for p in self.prepared])[:, None]
         self.piece = np.zeros(rows, dtype=int)  # index of the current piece
         self.end = np.array([p.cuts[1] for p in self.prepared])  # its end
+        self.before_end = np.nextafter(self.end, -np.inf)  # where t = end is evaluated
         self.final = np.array([len(p.cuts) == 2 for p in self.prepared])
         self.starting = np.ones(rows, dtype=bool)  # f and h of the piece not yet known
         self.rejected = np.zeros(rows, dtype=bool)  # the current step was rejected once
@@ -460,7 +461,8 @@ class _State:
 
     def keep(self, mask: np.ndarray) -> None:
         """Drop the rows not in ``mask`` (finished, failed or moved runs)."""
-        for name in ("index", "t", "y", "f", "h_abs", "rtol", "atol", "piece", "end", "final",
+        for name in ("index", "t", "y", "f", "h_abs", "rtol", "atol", "piece", "end",
+                     "before_end", "final",
                      "starting", "rejected", "evaluations", "steps", "rejections", "stiff",
                      "nonstiff", "next_check", "t_check", "min_step", "budget", "offset", "size",
                      "sample_times", "next_sample"):
@@ -623,6 +625,7 @@ def _attempt(s: _State, remove: dict[int, tuple[str, Any]]) -> None:
         cuts = s.prepared[r].cuts
         s.piece[r] += 1
         s.end[r] = cuts[s.piece[r] + 1]
+        s.before_end[r] = np.nextafter(s.end[r], -np.inf)
         s.final[r] = s.piece[r] + 2 == len(cuts)
         s.starting[r] = True
     # a run that ended a piece at its last sample has it written by its next start
@@ -677,7 +680,12 @@ def _dense_samples(s: _State, rows: np.ndarray, K: list[np.ndarray], y: np.ndarr
 
 def _evaluate(s: _State, T: np.ndarray, Y: np.ndarray,
               remove: dict[int, tuple[str, Any]]) -> np.ndarray:
-    """ẋ of every row; a row that diverged or raised fails alone (its ẋ is then 0)."""
+    """ẋ of every row; a row that diverged or raised fails alone (its ẋ is then 0).
+
+    A row at its piece's end is evaluated at the float before it, the piece's left limit
+    (as :meth:`flexarm.simulate._ClosedLoop.begin_piece` says why).
+    """
+    T = np.minimum(T, s.before_end)
     if not np.abs(Y).max() < _BLOW_UP:  # some entry is large or NaN (NaN compares False)
         fine = np.abs(Y).max(axis=1) < _BLOW_UP  # the rows: a NaN makes its row's max NaN
         for r in np.flatnonzero(~fine).tolist():

@@ -51,7 +51,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from flexarm.simulate import SimulationResult
+from flexarm.simulate import SimulationResult, separated
 from flexarm.trajectory import Polyline, Trajectory
 
 SETTLE_FRACTION = 1e-3  # of the path's extent: the settling band
@@ -215,7 +215,7 @@ def _corners(
             d_in, d_out, t_next = directions[-1], directions[0], np.inf
         else:
             continue
-        if times[k] >= t[-1]:
+        if not separated(times[k], t[-1]):  # at or after the end (to 16 ulps): not reached
             continue
         normal = d_in - (d_in @ d_out) * d_out
         if np.linalg.norm(normal) < 1e-12:  # no direction change

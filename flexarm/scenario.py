@@ -54,7 +54,13 @@ from flexarm.parameters import (
 )
 from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
-from flexarm.simulate import DEFAULT_ATOL, DEFAULT_MIN_STEP, DEFAULT_RTOL, DEFAULT_SAMPLE_RATE
+from flexarm.simulate import (
+    DEFAULT_ATOL,
+    DEFAULT_MIN_STEP,
+    DEFAULT_RTOL,
+    DEFAULT_SAMPLE_RATE,
+    METHODS,
+)
 from flexarm.trajectory import Circle, Plane, Trajectory, square
 from flexarm.urdf.edit import EDITABLE_FIELDS
 
@@ -63,7 +69,6 @@ if TYPE_CHECKING:
     from flexarm.simulate import SimulationResult
 
 TRAJECTORIES = ("square", "circle")
-_METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 
 # The keys of the sections the scenario itself owns: key -> (kind, range, unit). Kinds:
 # "str"; "bool"; "number"; "count" (a whole number >= 1); "point" ([x, y] or [x, y, z]);
@@ -624,7 +629,7 @@ def _check_links(dotted: str, value: Any, where: str) -> None:
 def _check_choices(data: Mapping[str, Any], where: str) -> None:
     for section, key, choices in (
         ("trajectory", "kind", TRAJECTORIES),
-        ("simulation", "method", _METHODS),
+        ("simulation", "method", METHODS),
         ("simulation", "elbow", tuple(ELBOWS)),
     ):
         value = data.get(section, {}).get(key)

@@ -64,10 +64,13 @@ _WINDOW = 10_000
 #: docs/simulation.md has the measured peaks).
 MAX_SAMPLES = 1_000_000
 _SAMPLE_CHUNK = 10_000  # samples whose stacked observation is held at once
+_SMALLEST_NORMAL = float(np.finfo(float).tiny)
 _RTOL_FLOOR = 100 * np.finfo(float).eps  # scipy raises a smaller rtol to this, warning
+#: The integration methods of :func:`simulate` (scipy's ``solve_ivp``).
+METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 _BLOW_UP = 1e6  # any state entry beyond this magnitude (rad, rad/s, m, m/s) is divergence
 _BLOW_UP_SQUARED = _BLOW_UP**2
-_MIN_PIECE_ULPS = 16  # a shorter piece between breakpoints is merged (see _cuts)
+_MIN_PIECE_ULPS = 16  # times closer than this are one instant (see separated)
 
 
 @dataclass(frozen=True)
@@ -286,6 +289,7 @@ def simulate(
         last = b == duration
         inside = samples[(samples >= a) & ((samples <= b) if last else (samples < b))]
         t_eval = inside if last else np.append(inside, b)
+        closed_loop.begin_piece(b)
         sol = solve_ivp(
             closed_loop.rhs, (a, b), x, method=method, rtol=rtol, atol=atol, t_eval=t_eval
         )
@@ -297,6 +301,8 @@ def simulate(
         pieces_t.append(sol.t[:keep])
         pieces_x.append(sol.y[:, :keep].T)
         x = sol.y[:, -1]
+        if not np.all(np.abs(x) < _BLOW_UP):  # as rhs tests: the next piece would start there
+            raise SimulationError(_failure("the run diverged", b, x, plant))
         if progress is not None:
             progress("integrating", b, duration)
     result = _sample(closed_loop, np.concatenate(pieces_t), np.concatenate(pieces_x))
@@ -353,16 +359,19 @@ def _prepare(
         duration = trajectory.duration if trajectory is not None else 60.0
     _check_settings(duration, rtol, atol, sample_rate, min_step)
     budget = _check_budget(max_evaluations)
-    intervals = max(int(round(duration * sample_rate)), 1)  # so both ends are sampled
-    if intervals + 1 > MAX_SAMPLES:
+    product = duration * sample_rate  # a float first: 1e308 x 10 is inf, which no int holds
+    if not product < MAX_SAMPLES - 0.5:  # round(product) + 1 samples > MAX_SAMPLES
         rate = (MAX_SAMPLES - 1) / duration
         quantum = 10.0 ** (math.floor(math.log10(rate)) - 3)  # 4 digits, rounded down
+        count = (f"{round(product) + 1}" if product < 1e15 else
+                 f"{product:.3g}" if math.isfinite(product) else "over 1.8e308")
         raise SimulationSettingsError(
-            f"duration {duration:g} s at sample_rate {sample_rate:g} Hz is {intervals + 1} "
+            f"duration {duration:g} s at sample_rate {sample_rate:g} Hz is {count} "
             f"output samples; at most {MAX_SAMPLES}: ask for fewer, at most "
             f"{math.floor(rate / quantum) * quantum:.4g} Hz (--sample-rate, "
             "simulation.sample_rate in a scenario), or a shorter duration"
         )
+    intervals = max(int(round(product)), 1)  # so both ends are sampled
     if trajectory is not None and trajectory.dim != m:
         raise SimulationSettingsError(
             f"the trajectory has {trajectory.dim} coordinates but the arm's task has {m} "
@@ -393,6 +402,9 @@ def _prepare(
     )
     controller = controller.bind(plant, trajectory)
     method = method or controller.integration_method
+    if method not in METHODS:
+        raise SimulationSettingsError(
+            f"method must be one of {', '.join(METHODS)} (scipy's solve_ivp), got {method!r}")
     perturbations = bind_perturbations(plant.arm, noise, disturbance, actuators)
     closed_loop = _ClosedLoop(plant, controller, desired, reference, min_step, method,
                               perturbations, budget)
@@ -410,19 +422,28 @@ def _prepare(
                      rtol, atol)
 
 
+def separated(a: float, b: float) -> bool:
+    """Whether time b [s] comes more than 16 ulps after time a >= 0.
+
+    Closer, the two are one instant for a run: a piece between them is not integrated
+    (:func:`_cuts`), and a corner that close to the run's end is not reached
+    (:mod:`flexarm.metrics`).
+    """
+    return bool(b - a > _MIN_PIECE_ULPS * np.spacing(b))
+
+
 def _cuts(switches: tuple[float, ...], duration: float) -> list[float]:
     """Where the run's pieces start and end: 0, the switches inside (0, duration), duration.
 
-    A switch within ``_MIN_PIECE_ULPS`` ulps of the previous cut or of the end is dropped,
-    its piece merged into the neighbour's: LSODA (ODEPACK) rejects an output time that
-    close to its start ("Illegal input", measured for pieces of 1-3 ulps), and such a
-    piece arises from float sums (the square's third corner at 44.99999999999999 s of a
-    45 s run). Moving a restart by a few ulps of t changes nothing but rounding.
+    A switch not :func:`separated` from the previous cut or from the end is dropped, its
+    piece merged into the neighbour's: LSODA (ODEPACK) rejects an output time that close
+    to its start ("Illegal input", measured for pieces of 1-3 ulps), and such a piece
+    arises from float sums (the square's third corner at 44.99999999999999 s of a 45 s
+    run). Moving a restart by a few ulps of t changes nothing but rounding.
     """
     cuts = [0.0]
     for b in sorted({b for b in switches if 0.0 < b < duration}):
-        if (b - cuts[-1] > _MIN_PIECE_ULPS * np.spacing(b)
-                and duration - b > _MIN_PIECE_ULPS * np.spacing(duration)):
+        if separated(cuts[-1], b) and separated(b, duration):
             cuts.append(b)
     return [*cuts, duration]
 
@@ -446,6 +467,7 @@ class _ClosedLoop:
         self.min_step, self.method = min_step, method
         self.max_evaluations = max_evaluations
         self._next_window, self._t_check = _WINDOW, 0.0
+        self.begin_piece(math.inf)
         self._schedule_checkpoint()
         self.reference = reference
         self.A, self.B = reference.matrices(plant.arm.task.dim)
@@ -503,11 +525,26 @@ class _ClosedLoop:
         if self.progress is not None:
             self.progress("integrating", t)
 
+    def begin_piece(self, end: float) -> None:
+        """The piece being integrated ends at ``end`` (a breakpoint, or the run's end).
+
+        At t = end the right-hand side is evaluated at the last float before it: the
+        piece's own left limit. The inputs switch at a breakpoint (a corner of the path:
+        v_d jumps; a disturbance's force) and are right-continuous there, while the
+        piece's last step evaluates t = end (RK45's last stage, LSODA at its critical
+        time): evaluated at end itself, it took in the next piece's inputs (measured:
+        2.3e-4 m on p_m at the first corner with the reference model's printed form,
+        which integrates v_d; 2e-15 m with the left limit).
+        """
+        self._piece_end, self._before_end = end, float(np.nextafter(end, -math.inf))
+
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         a, b = self.n_plant, self.n_plant + self.n_ref
         return x[:a], x[a:b], x[b:]
 
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
+        if t >= self._piece_end:  # the piece's left limit (begin_piece)
+            t = self._before_end
         self.evaluations += 1
         if self.evaluations >= self._next_check:
             self._checkpoint(t, x)
@@ -602,13 +639,15 @@ def _sample(loop: _ClosedLoop, t: np.ndarray, X: np.ndarray,
     for start in range(0, t.size, _SAMPLE_CHUNK):
         rows = slice(start, start + _SAMPLE_CHUNK)
         q, dq, qm, dqm = plant.split(seen[rows])
-        terms = sampler.blocks(q, dq)
+        # Pinocchio's kinematics alone for a law that reads no M, h (Controller.reads_dynamics)
+        terms = sampler.blocks(q, dq, kinematics=not controller.reads_dynamics)
         dx_ref = loop.reference.derivative(x_ref[rows], p_d[rows], v_d[rows])
         obs = Observation(t[rows], q, dq, qm, dqm, terms, x_ref[rows],  # type: ignore[arg-type]
                           dx_ref, p_d[rows], v_d[rows])
         # y_p = [p, ṗ] (Observation.y) of the true state
         true = terms if noise is None else sampler.blocks(x_plant[rows, :n],
-                                                          x_plant[rows, n : 2 * n])
+                                                          x_plant[rows, n : 2 * n],
+                                                          kinematics=True)
         y_parts.append(np.hstack([true.position, true.velocity]))
         tau_chunk, logs_chunk = controller.outputs_stacked(obs, z[rows])
         tau_parts.append(tau_chunk)
@@ -667,6 +706,10 @@ def _check_settings(
     ):
         if not (np.isfinite(value) and value > 0):
             raise SimulationSettingsError(f"{name} must be > 0{unit}, got {value}")
+    if duration < _SMALLEST_NORMAL:  # subnormal: scipy's Radau fails on NaN steps
+        raise SimulationSettingsError(
+            f"duration must be >= {_SMALLEST_NORMAL:.3g} s (the smallest normal float), "
+            f"got {duration}")
     if rtol < _RTOL_FLOOR:
         raise SimulationSettingsError(
             f"rtol must be >= {_RTOL_FLOOR:.3g} (100 x machine epsilon, the least scipy's "

@@ -242,6 +242,28 @@ def test_a_kept_terms_pass_reads_every_call_afresh(arm):
         np.testing.assert_array_equal(got.position[i], one.position)
 
 
+def test_a_kinematic_pass_is_the_full_pass_without_the_dynamics(arm):
+    """blocks(kinematics=True): J, position and velocity bit for bit those of the full
+    pass (Pinocchio's computeJointJacobians in place of computeAllTerms), M and h NaN;
+    on the note's arm, a redundant planar arm and the 6-joint UR5 in gravity (where
+    computeFrameJacobian would round otherwise), in blocks of more rows than the pass
+    has."""
+    from flexarm.arm import load_example_arm, shipped_urdf
+
+    rng = np.random.default_rng(9)
+    for each in (arm, load_arm(shipped_urdf("three_link_planar.urdf")), load_example_arm()):
+        n = each.model.nv
+        q, dq = rng.uniform(-3, 3, (11, n)), rng.uniform(-3, 3, (11, n))
+        rows = TermsPass.of_arm(each, 4)
+        full, kinematic = rows.blocks(q, dq), rows.blocks(q, dq, kinematics=True)
+        for name in ("J", "position", "velocity"):
+            np.testing.assert_array_equal(getattr(kinematic, name), getattr(full, name))
+        assert kinematic.M.shape == full.M.shape and np.isnan(kinematic.M).all()
+        assert kinematic.h.shape == full.h.shape and np.isnan(kinematic.h).all()
+    assert TermsPass.of_arm(arm).blocks(np.empty((0, 2)), np.empty((0, 2)),
+                                        kinematics=True).M.shape == (0, 2, 2)
+
+
 def test_gathered_rows_are_np_array_of_the_list():
     """TermsPass's stacking (one bytes join of the rows' memory) is np.array of the list,
     to the bit: on row-order arrays, through the fallback for column-order ones (which

@@ -52,6 +52,20 @@ def test_exact_tracking_has_no_overshoot_and_no_error():
     assert metrics.settle_band_m == pytest.approx(12.6e-3)  # 0.1 % of the 12.6 m side
 
 
+def test_a_corner_ulps_before_the_end_is_not_reached():
+    """The square's third corner is at 44.99999999999999 s: a 45 s run (or 15 s plus an
+    ulp for the first corner at 15 s) ends on it, and its one sample there read an
+    overshoot of 0 (with settling None); now such a corner is not reached, as at 45 s
+    sharp, and one 0.01 s before the end still is."""
+    sq = square()
+    corner = sq.corner_times[3]
+    assert 0 < 45.0 - corner <= np.spacing(45.0)
+    for end, reached in ((45.0, 2), (np.nextafter(15.0, 16.0), 0), (45.01, 3)):
+        t = np.linspace(0.0, end, round(end * 100) + 1)  # simulate's samples at 100 Hz
+        metrics = evaluate(fake_result(t, sq.sample(t)[0]), sq)
+        assert len(metrics.overshoot_per_corner_m) == reached, end
+
+
 def test_an_arm_that_does_not_move_scores_no_path_error_but_no_tracking_either():
     """The geometric path error rewards sitting still; the time-synchronised errors and
     the coverage do not."""

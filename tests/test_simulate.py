@@ -136,6 +136,22 @@ def test_an_integrator_failure_before_the_first_output_is_reported(nominal, monk
         simulate(nominal, FuzzyAdaptiveController(), square(), duration=1.0)
 
 
+def test_a_piece_that_ends_beyond_bounds_stops_the_run(nominal, monkeypatch):
+    """A piece whose last state is not finite (an integrator that stepped over the
+    divergence test) stops the run there, instead of a ValueError from the next piece."""
+    import scipy.integrate
+    from scipy.integrate._ivp.ivp import OdeResult
+
+    def overflowing(fun, t_span, y0, t_eval, **kwargs):
+        y = np.repeat(np.asarray(y0)[:, None], t_eval.size, axis=1)
+        y[0, -1] = np.inf
+        return OdeResult(t=t_eval, y=y, status=0, message="")
+
+    monkeypatch.setattr(scipy.integrate, "solve_ivp", overflowing)
+    with pytest.raises(SimulationError, match=r"the run diverged at t = 15 s: q = \[ *inf"):
+        simulate(nominal, FuzzyAdaptiveController(), square(), duration=20.0)
+
+
 class Relay(PassiveController):
     """τ = −50 sign(q̇_m) (+5 N·m on joint 1): slides on q̇_m = 0, a discontinuous RHS."""
 
@@ -172,6 +188,10 @@ def test_min_step_is_the_collapse_threshold(nominal):
         ({"atol": float("nan")}, "atol must be > 0"),
         ({"q0": [0.0, 1.0, 2.0]}, r"q0 must be 2 finite numbers, got \[0.0, 1.0, 2.0\]"),
         ({"dqm0": [0.0, float("inf")]}, "dqm0 must be 2 finite numbers"),
+        # before: a raw ValueError from scipy (an unknown method; Radau on a subnormal span)
+        ({"method": "foo"}, r"method must be one of RK45, RK23, DOP853, Radau, BDF, LSODA "
+                            r"\(scipy's solve_ivp\), got 'foo'"),
+        ({"duration": 1e-310, "method": "Radau"}, r"duration must be >= 2.23e-308 s"),
     ],
 )
 def test_bad_simulation_settings(nominal, kwargs, message):
@@ -211,3 +231,68 @@ def test_batched_outputs_equal_the_sample_by_sample_loop(nominal_run, nominal):
     np.testing.assert_allclose(fast[0], loop[0], rtol=0, atol=1e-12)
     np.testing.assert_allclose(fast[1], loop[1], rtol=0, atol=1e-12)
     np.testing.assert_allclose(fast[0], r.tau[idx], atol=1e-12)
+
+
+def test_laws_that_read_no_dynamics_give_the_same_outputs_without_them(nominal):
+    """Every registered law that says ``reads_dynamics = False`` gives the same torques and
+    logs, bit for bit, on observations whose M and h are NaN (what the output samples
+    get); Spong's law, which reads M, is told apart (NaN torques), so the check can fail."""
+    from flexarm.arm import TermsPass
+    from flexarm.controllers import CONTROLLERS
+    from flexarm.controllers.base import Observation
+
+    rows = TermsPass.of_arm(nominal.arm, 64)
+    checked = []
+    for name, cls in CONTROLLERS:
+        run = simulate(nominal, cls(), square(), duration=1.0)  # its own states and z
+        controller = cls().bind(nominal, square())
+
+        def outputs(kinematics, controller=controller, run=run):
+            terms = rows.blocks(run.q, run.dq, kinematics=kinematics)
+            obs = Observation(run.t, run.q, run.dq, run.qm, run.dqm, terms, run.y_ref,
+                              np.zeros_like(run.y_ref), run.p_d, run.v_d)
+            return controller.outputs_stacked(obs, run.z)
+
+        full, kinematic = outputs(False), outputs(True)
+        if cls.reads_dynamics:
+            if name == "spong":
+                assert np.isnan(kinematic[0]).all()
+            continue
+        checked.append(name)
+        for a, b in zip(full, kinematic, strict=True):
+            np.testing.assert_array_equal(a, b)
+    assert {"fuzzy", "composite", "pd", "msac", "passive"} <= set(checked)
+
+
+@pytest.mark.parametrize("method", ["RK45", "LSODA", "batch"])
+def test_a_piece_ends_on_its_own_inputs(nominal, method):
+    """The last step of a piece evaluates t = the breakpoint, where the inputs have
+    switched: it must see the piece's own (the left limit). The reference model's
+    printed form integrates v_d (ṗ_m = v_d), so from p_m(0) = p_d(0) it is p_d to
+    rounding through every corner; evaluated at the corner itself, the next side's v_d
+    leaked in: 5.9e-4 m by t = 3 s (RK45, 364 evaluations against 76 now)."""
+    from flexarm import simulate_many
+    from flexarm.batch import Run
+
+    trajectory = square(side=6.3, center=(2.0, 0.0), duration=6.0)  # corners every 1.5 s
+    kwargs = dict(duration=3.0, reference=ReferenceModel(form="printed"))
+    if method == "batch":
+        result = simulate_many([Run(nominal, PassiveController(), trajectory, **kwargs)])[0].result
+    else:
+        result = simulate(nominal, PassiveController(), trajectory, method=method, **kwargs)
+    assert np.abs(result.y_ref[:, :2] - result.p_d).max() < 1e-13
+
+
+def test_a_force_switched_on_does_not_act_before(nominal):
+    """A disturbance force that starts at 0.25 s (a breakpoint) leaves the run before
+    0.25 s as it is without it: before, the piece's last step saw the force."""
+    from flexarm.disturbances import Disturbance
+
+    def run(force):
+        return simulate(nominal, FuzzyAdaptiveController(), square(), duration=0.5,
+                        disturbance=Disturbance(force=force, force_time=0.25))
+
+    weak, strong = run(1e-300), run(5000.0)  # the same breakpoints, a negligible force
+    before = weak.t <= 0.25
+    np.testing.assert_array_equal(strong.q[before], weak.q[before])
+    assert not np.array_equal(strong.q[~before], weak.q[~before])

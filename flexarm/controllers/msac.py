@@ -90,6 +90,7 @@ class MSACController(Controller):
     """
 
     name: ClassVar[str] = "msac"
+    reads_dynamics: ClassVar[bool] = False  # J, the output z and the reference model
     alpha: float = parameter(1.0, "s", "α, velocity weight of the square output p + α ṗ",
                              bound="positive")
     ke: float = parameter(20.0, "N/m", "K_e0, the fixed gain on e_p + α e_v (K_I(0))",

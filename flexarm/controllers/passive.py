@@ -16,6 +16,7 @@ class PassiveController(Controller):
     """τ = 0: the unforced plant, for free responses and energy checks."""
 
     name: ClassVar[str] = "passive"
+    reads_dynamics: ClassVar[bool] = False
 
     def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
         """Zero torque [N·m]."""

@@ -72,6 +72,7 @@ class PDController(JointSpaceController):
     #: evaluations for the note's run, LSODA ~10x fewer at the same 0.1 mm path accuracy
     #: (docs/simulation.md).
     integration_method: ClassVar[str] = "LSODA"
+    reads_dynamics: ClassVar[bool] = False  # motor-side: q_m, q̇_m and q_d (its own IK)
     kp: float | tuple[float, ...] = parameter(
         3025.0, "N·m/rad", "K_p on the motor position error (note: 3025)", bound="positive",
         per="joint")

@@ -209,14 +209,25 @@ def check_animation(
     where = f"cannot write the animation {Path(path)}"
     fps = _positive(fps, "fps", "frames/s", where)
     speed = _positive(speed, "speed", "simulated s per playback s", where)
-    frames = math.floor(duration * fps / speed + 1e-9) + 1
-    if frames > MAX_FRAMES:
-        raise ExportError(
-            f"{where}: {duration:g} s at fps = {fps:g} and speed = {speed:g} is {frames} "
-            f"key frames; at most {MAX_FRAMES} (lower fps or raise speed)"
-        )
+    _check_frames(duration, fps, speed, where)
     _import_meshcat(where)
     _visual_model(arm, where)
+
+
+def _check_frames(span: float, fps: float, speed: float, where: str) -> None:
+    """The key frames of ``span`` s (``len(frame_times(...))``) within :data:`MAX_FRAMES`.
+
+    Counted as a float first: an fps / speed of 1e300 makes it infinite, which no int holds.
+
+    Raises:
+        ExportError: too many key frames.
+    """
+    frames = span * fps / speed + 1e-9
+    if not frames < MAX_FRAMES:  # floor(frames) + 1 > MAX_FRAMES, or not finite
+        count = f"{math.floor(frames) + 1}" if math.isfinite(frames) else "over 1.8e308"
+        raise ExportError(
+            f"{where}: {span:g} s at fps = {fps:g} and speed = {speed:g} is {count} key "
+            f"frames; at most {MAX_FRAMES} (lower fps or raise speed)")
 
 
 def frame_times(t: np.ndarray, fps: float, speed: float) -> np.ndarray:
@@ -289,12 +300,7 @@ def _resample(
             raise ExportError(
                 f"{where}: result.{name} is not finite at t = {t[np.argmax(bad)]:g} s"
             )
-    frames = math.floor((t[-1] - t[0]) * fps / speed + 1e-9) + 1  # len(frame_times(...))
-    if frames > MAX_FRAMES:
-        raise ExportError(
-            f"{where}: {t[-1] - t[0]:g} s at fps = {fps:g} and speed = {speed:g} is {frames} "
-            f"key frames; at most {MAX_FRAMES} (lower fps or raise speed)"
-        )
+    _check_frames(t[-1] - t[0], fps, speed, where)
     times = frame_times(t, fps, speed)
 
     def interp(arr: np.ndarray) -> np.ndarray:

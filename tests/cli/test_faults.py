@@ -200,6 +200,10 @@ def test_too_many_animation_frames_are_refused_before_the_run(tmp_path, capsys, 
     assert main(["animate", "--duration", "5000", "--fps", "30", "--out",
                  str(tmp_path / "a.html")]) == 2
     assert "150001 key frames; at most 100000" in capsys.readouterr().err
+    # fps / speed beyond any float: OverflowError before (math.floor(inf))
+    assert main(["animate", "--fps", "1e200", "--speed", "1e-200", "--out",
+                 str(tmp_path / "a.html")]) == 2
+    assert "is over 1.8e308 key frames; at most 100000" in capsys.readouterr().err
 
 
 # --- symbolic links ---------------------------------------------------------------------------
@@ -245,6 +249,10 @@ def test_an_output_file_that_is_a_symlink_is_followed(tmp_path):
         (["--duration", "20000"], r"2000001 output samples; at most 1000000: ask for fewer, "
                                   r"at most 49\.99 Hz \(--sample-rate"),
         (["--duration", "20000", "--sample-rate", "50"], "1000001 output samples"),
+        # duration x rate beyond any float: OverflowError before (int(round(inf)))
+        (["--duration", "1e308"], r"1e\+308 s at sample_rate 100 Hz is over 1\.8e308 output "
+                                  r"samples; at most 1000000"),
+        (["--duration", "1", "--sample-rate", "1e300"], r"is 1e\+300 output samples"),
     ],
 )
 def test_settings_out_of_range_are_bad_input(tmp_path, capsys, argv, message):
