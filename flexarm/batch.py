@@ -429,7 +429,9 @@ class _State:
         self.atol = np.array([p.atol for p in self.prepared])[:, None]
         self.piece = np.zeros(rows, dtype=int)  # index of the current piece
         self.end = np.array([p.cuts[1] for p in self.prepared])  # its end
-        self.before_end = np.nextafter(self.end, -np.inf)  # where t = end is evaluated
+        # the window each row's piece reads its inputs in (simulate._pieces)
+        self.low = np.array([p.inputs[0][0] for p in self.prepared])
+        self.high = np.array([p.inputs[0][1] for p in self.prepared])
         self.final = np.array([len(p.cuts) == 2 for p in self.prepared])
         self.starting = np.ones(rows, dtype=bool)  # f and h of the piece not yet known
         self.rejected = np.zeros(rows, dtype=bool)  # the current step was rejected once
@@ -461,8 +463,8 @@ class _State:
 
     def keep(self, mask: np.ndarray) -> None:
         """Drop the rows not in ``mask`` (finished, failed or moved runs)."""
-        for name in ("index", "t", "y", "f", "h_abs", "rtol", "atol", "piece", "end",
-                     "before_end", "final",
+        for name in ("index", "t", "y", "f", "h_abs", "rtol", "atol", "piece", "end", "low",
+                     "high", "final",
                      "starting", "rejected", "evaluations", "steps", "rejections", "stiff",
                      "nonstiff", "next_check", "t_check", "min_step", "budget", "offset", "size",
                      "sample_times", "next_sample"):
@@ -625,7 +627,7 @@ def _attempt(s: _State, remove: dict[int, tuple[str, Any]]) -> None:
         cuts = s.prepared[r].cuts
         s.piece[r] += 1
         s.end[r] = cuts[s.piece[r] + 1]
-        s.before_end[r] = np.nextafter(s.end[r], -np.inf)
+        s.low[r], s.high[r] = s.prepared[r].inputs[s.piece[r]]
         s.final[r] = s.piece[r] + 2 == len(cuts)
         s.starting[r] = True
     # a run that ended a piece at its last sample has it written by its next start
@@ -682,10 +684,10 @@ def _evaluate(s: _State, T: np.ndarray, Y: np.ndarray,
               remove: dict[int, tuple[str, Any]]) -> np.ndarray:
     """ẋ of every row; a row that diverged or raised fails alone (its ẋ is then 0).
 
-    A row at its piece's end is evaluated at the float before it, the piece's left limit
-    (as :meth:`flexarm.simulate._ClosedLoop.begin_piece` says why).
+    Each row reads its inputs at T clamped into its piece's window, its own side of
+    every switch (:func:`flexarm.simulate._pieces`).
     """
-    T = np.minimum(T, s.before_end)
+    T = np.minimum(np.maximum(T, s.low), s.high)
     if not np.abs(Y).max() < _BLOW_UP:  # some entry is large or NaN (NaN compares False)
         fine = np.abs(Y).max(axis=1) < _BLOW_UP  # the rows: a NaN makes its row's max NaN
         for r in np.flatnonzero(~fine).tolist():

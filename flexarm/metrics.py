@@ -215,7 +215,7 @@ def _corners(
             d_in, d_out, t_next = directions[-1], directions[0], np.inf
         else:
             continue
-        if not separated(times[k], t[-1]):  # at or after the end (to 16 ulps): not reached
+        if not separated(times[k], t[-1], t[-1]):  # at or after the end (to 16 ulps)
             continue
         normal = d_in - (d_in @ d_out) * d_out
         if np.linalg.norm(normal) < 1e-12:  # no direction change

@@ -285,11 +285,11 @@ def simulate(
     pieces_t, pieces_x = [], []
     start = time.perf_counter()
     x = x0
-    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+    for a, b, (low, high) in zip(cuts[:-1], cuts[1:], prepared.inputs, strict=True):
         last = b == duration
         inside = samples[(samples >= a) & ((samples <= b) if last else (samples < b))]
         t_eval = inside if last else np.append(inside, b)
-        closed_loop.begin_piece(b)
+        closed_loop.begin_piece(low, high)
         sol = solve_ivp(
             closed_loop.rhs, (a, b), x, method=method, rtol=rtol, atol=atol, t_eval=t_eval
         )
@@ -312,12 +312,17 @@ def simulate(
 
 @dataclass(frozen=True)
 class _Prepared:
-    """A run ready to integrate (:func:`_prepare`): the loop, x(0), samples, pieces, method."""
+    """A run ready to integrate (:func:`_prepare`): the loop, x(0), samples, pieces, method.
+
+    Piece k runs from ``cuts[k]`` to ``cuts[k + 1]`` and reads its inputs at times within
+    ``inputs[k]`` (:func:`_pieces`).
+    """
 
     loop: _ClosedLoop
     x0: np.ndarray
     samples: np.ndarray
     cuts: list[float]
+    inputs: list[tuple[float, float]]
     method: str
     duration: float
     rtol: float
@@ -418,34 +423,50 @@ def _prepare(
 
     samples = np.linspace(0.0, duration, intervals + 1)
     switches = desired.breakpoints + (perturbations.breakpoints if perturbations else ())
-    return _Prepared(closed_loop, x0, samples, _cuts(switches, duration), method, duration,
-                     rtol, atol)
+    cuts, inputs = _pieces(switches, duration)
+    return _Prepared(closed_loop, x0, samples, cuts, inputs, method, duration, rtol, atol)
 
 
-def separated(a: float, b: float) -> bool:
-    """Whether time b [s] comes more than 16 ulps after time a >= 0.
+def separated(a: float, b: float, duration: float) -> bool:
+    """Whether times a <= b [s] of a run of ``duration`` s are two instants.
 
-    Closer, the two are one instant for a run: a piece between them is not integrated
-    (:func:`_cuts`), and a corner that close to the run's end is not reached
-    (:mod:`flexarm.metrics`).
+    They are when b comes more than 16 ulps of the duration (the coarsest spacing of the
+    run's times) after a. Closer, no piece is integrated between them (:func:`_pieces`),
+    and a corner that close to the run's end is not reached (:mod:`flexarm.metrics`).
     """
-    return bool(b - a > _MIN_PIECE_ULPS * np.spacing(b))
+    return bool(b - a > _MIN_PIECE_ULPS * np.spacing(duration))
 
 
-def _cuts(switches: tuple[float, ...], duration: float) -> list[float]:
-    """Where the run's pieces start and end: 0, the switches inside (0, duration), duration.
+def _pieces(switches: tuple[float, ...], duration: float
+            ) -> tuple[list[float], list[tuple[float, float]]]:
+    """The run's pieces: their cuts, and the times each piece reads its inputs at.
 
-    A switch not :func:`separated` from the previous cut or from the end is dropped, its
-    piece merged into the neighbour's: LSODA (ODEPACK) rejects an output time that close
-    to its start ("Illegal input", measured for pieces of 1-3 ulps), and such a piece
-    arises from float sums (the square's third corner at 44.99999999999999 s of a 45 s
-    run). Moving a restart by a few ulps of t changes nothing but rounding.
+    The cuts are 0, the switches inside (0, duration) and the duration. A switch not
+    :func:`separated` from the previous cut or from the end makes no cut: LSODA (ODEPACK)
+    rejects an output time that close to its start ("Illegal input", measured for
+    pieces of 1-3 ulps), and such switches arise from float sums (the square's third
+    corner at 44.99999999999999 s of a 45 s run) or a force timed on a corner.
+
+    The inputs (the path's v_d, a disturbance's force) switch at the switches and are
+    right-continuous there, while a piece's last step evaluates t = its end (RK45's last
+    stage, LSODA at its critical time). Each piece reads its inputs at t clamped into
+    its window (low, high): high the float before its end, or before the first switch
+    merged into the end; low its start, or the last switch merged into its start. So a
+    piece sees only its own side of every switch (measured: with the reference model's
+    printed form, which integrates v_d, p_m left p_d by 5.9e-4 m within 3 s when the
+    corners' steps read the next side's v_d; 2e-15 m on the window).
     """
-    cuts = [0.0]
+    cuts, lows, end = [0.0], [0.0], duration
     for b in sorted({b for b in switches if 0.0 < b < duration}):
-        if separated(cuts[-1], b) and separated(b, duration):
+        if not separated(b, duration, duration):
+            end = min(end, b)  # merged into the end: the last piece stops reading before it
+        elif separated(cuts[-1], b, duration):
             cuts.append(b)
-    return [*cuts, duration]
+            lows.append(b)
+        else:
+            lows[-1] = b  # merged into the piece's start: read from it on
+    highs = [float(np.nextafter(b, -math.inf)) for b in [*cuts[1:], end]]
+    return [*cuts, duration], list(zip(lows, highs, strict=True))
 
 
 class _ClosedLoop:
@@ -467,7 +488,7 @@ class _ClosedLoop:
         self.min_step, self.method = min_step, method
         self.max_evaluations = max_evaluations
         self._next_window, self._t_check = _WINDOW, 0.0
-        self.begin_piece(math.inf)
+        self.begin_piece(-math.inf, math.inf)
         self._schedule_checkpoint()
         self.reference = reference
         self.A, self.B = reference.matrices(plant.arm.task.dim)
@@ -525,26 +546,22 @@ class _ClosedLoop:
         if self.progress is not None:
             self.progress("integrating", t)
 
-    def begin_piece(self, end: float) -> None:
-        """The piece being integrated ends at ``end`` (a breakpoint, or the run's end).
+    def begin_piece(self, low: float, high: float) -> None:
+        """The piece being integrated reads its inputs at t clamped into [low, high].
 
-        At t = end the right-hand side is evaluated at the last float before it: the
-        piece's own left limit. The inputs switch at a breakpoint (a corner of the path:
-        v_d jumps; a disturbance's force) and are right-continuous there, while the
-        piece's last step evaluates t = end (RK45's last stage, LSODA at its critical
-        time): evaluated at end itself, it took in the next piece's inputs (measured:
-        2.3e-4 m on p_m at the first corner with the reference model's printed form,
-        which integrates v_d; 2e-15 m with the left limit).
+        The window of :func:`_pieces`: the piece's own side of every switch.
         """
-        self._piece_end, self._before_end = end, float(np.nextafter(end, -math.inf))
+        self._low, self._high = low, high
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         a, b = self.n_plant, self.n_plant + self.n_ref
         return x[:a], x[a:b], x[b:]
 
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
-        if t >= self._piece_end:  # the piece's left limit (begin_piece)
-            t = self._before_end
+        if t > self._high:  # the piece's own side of a switch (begin_piece)
+            t = self._high
+        elif t < self._low:
+            t = self._low
         self.evaluations += 1
         if self.evaluations >= self._next_check:
             self._checkpoint(t, x)
@@ -650,6 +667,11 @@ def _sample(loop: _ClosedLoop, t: np.ndarray, X: np.ndarray,
                                                           kinematics=True)
         y_parts.append(np.hstack([true.position, true.velocity]))
         tau_chunk, logs_chunk = controller.outputs_stacked(obs, z[rows])
+        if not controller.reads_dynamics and not (np.isfinite(tau_chunk).all()
+                                                  and np.isfinite(logs_chunk).all()):
+            # a law that read the NaN M or h after all (reads_dynamics said otherwise)
+            obs = replace(obs, arm=sampler.blocks(q, dq))
+            tau_chunk, logs_chunk = controller.outputs_stacked(obs, z[rows])
         tau_parts.append(tau_chunk)
         log_parts.append(logs_chunk)
         if loop.progress is not None:

@@ -96,29 +96,47 @@ def test_divergence_reports_time_and_state(nominal):
         simulate(nominal, Exploding(), square(), duration=2.0)
 
 
-@pytest.mark.parametrize("method", ["LSODA", "RK45"])
+@pytest.mark.parametrize("method", ["LSODA", "RK45", "batch"])
 def test_a_corner_ulps_before_the_end_runs(nominal, method):
     """A corner 1 ulp before the run's end (square(duration=4.0)'s first corner is at
     0.9999999999999999 s): LSODA rejected the 1-ulp last piece ("Illegal input"), and
     the failure's report then raised IndexError; `flexarm simulate --controller pd
-    --duration 45` did so on the default square (third corner 44.99999999999999 s)."""
+    --duration 45` did so on the default square (third corner 44.99999999999999 s).
+    The corner merged into the end, the last piece must still not read the next side's
+    v_d (the printed reference model integrates it: p_m stays p_d)."""
+    from flexarm import simulate_many
+    from flexarm.batch import Run
+
     trajectory = square(duration=4.0)
     corner = trajectory.breakpoints[0]
     assert 0 < 1.0 - corner <= np.spacing(1.0)
-    result = simulate(nominal, FuzzyAdaptiveController(), trajectory, duration=1.0,
-                      method=method)
-    assert result.t[-1] == 1.0 and result.method == method
-    assert np.all(np.isfinite(result.y))
+    kwargs = dict(duration=1.0, reference=ReferenceModel(form="printed"))
+    if method == "batch":
+        result = simulate_many([Run(nominal, PassiveController(), trajectory, **kwargs)])[0].result
+    else:
+        result = simulate(nominal, PassiveController(), trajectory, method=method, **kwargs)
+    assert result.t[-1] == 1.0
+    assert np.abs(result.y_ref[:, :2] - result.p_d).max() < 1e-13
+    pd = simulate(nominal, FuzzyAdaptiveController(), trajectory, duration=1.0,
+                  method="RK45" if method == "batch" else method)
+    assert np.all(np.isfinite(pd.y))
 
 
-def test_close_breakpoints_make_one_cut():
-    """Pieces of fewer than 16 ulps are merged into their neighbour; others are kept."""
-    from flexarm.simulate import _cuts
+def test_close_switches_make_one_cut():
+    """Switches within 16 ulps of the duration of a cut or of the end make no cut; each
+    piece reads its inputs in a window on its own side of every switch."""
+    from flexarm.simulate import _pieces
 
-    b = 0.75
-    assert _cuts((b, np.nextafter(b, 1.0), 0.5, 0.0, 3.0), 1.0) == [0.0, 0.5, b, 1.0]
-    assert _cuts((b, b + 64 * np.spacing(b)), 1.0) == [0.0, b, b + 64 * np.spacing(b), 1.0]
-    assert _cuts((1.0 - 3 * np.spacing(1.0),), 1.0) == [0.0, 1.0]
+    def before(b):
+        return float(np.nextafter(b, -np.inf))
+
+    b, u = 0.75, float(np.spacing(1.0))
+    cuts, inputs = _pieces((b, b + u, 0.5, 0.0, 3.0), 1.0)
+    assert cuts == [0.0, 0.5, b, 1.0]
+    assert inputs == [(0.0, before(0.5)), (0.5, before(b)), (b + u, before(1.0))]
+    assert _pieces((b, b + 64 * u), 1.0)[0] == [0.0, b, b + 64 * u, 1.0]
+    cuts, inputs = _pieces((1.0 - 3 * u, 1e-310), 1.0)  # one at the end, one at the start
+    assert cuts == [0.0, 1.0] and inputs == [(1e-310, before(1.0 - 3 * u))]
 
 
 def test_an_integrator_failure_before_the_first_output_is_reported(nominal, monkeypatch):
@@ -233,19 +251,31 @@ def test_batched_outputs_equal_the_sample_by_sample_loop(nominal_run, nominal):
     np.testing.assert_allclose(fast[0], r.tau[idx], atol=1e-12)
 
 
-def test_laws_that_read_no_dynamics_give_the_same_outputs_without_them(nominal):
+@pytest.mark.parametrize("arm_kind", ["note", "three-link in vertical gravity"])
+def test_laws_that_read_no_dynamics_give_the_same_outputs_without_them(nominal, arm_kind):
     """Every registered law that says ``reads_dynamics = False`` gives the same torques and
     logs, bit for bit, on observations whose M and h are NaN (what the output samples
-    get); Spong's law, which reads M, is told apart (NaN torques), so the check can fail."""
-    from flexarm.arm import TermsPass
+    get): on the note's arm, and on a redundant arm in gravity with null-space damping
+    (the gravity feed-forward and null-space branches). Spong's law, which reads M, is
+    told apart (NaN torques), so the check can fail."""
+    from flexarm.arm import TermsPass, load_arm, shipped_urdf
     from flexarm.controllers import CONTROLLERS
     from flexarm.controllers.base import Observation
+    from flexarm.joints import LinearJoints
+    from flexarm.plant import FlexibleJointArm
 
-    rows = TermsPass.of_arm(nominal.arm, 64)
+    plant = nominal if arm_kind == "note" else FlexibleJointArm(
+        load_arm(shipped_urdf("three_link_planar.urdf"), gravity=[0.0, -9.81, 0.0]),
+        LinearJoints(500.0, 1.0))
+    rows = TermsPass.of_arm(plant.arm, 64)
     checked = []
     for name, cls in CONTROLLERS:
-        run = simulate(nominal, cls(), square(), duration=1.0)  # its own states and z
-        controller = cls().bind(nominal, square())
+        try:
+            law = cls(null_damping=20.0)  # the task-space laws' null-space term
+        except TypeError:
+            law = cls()
+        run = simulate(plant, law, square(), duration=1.0)  # its own states and z
+        controller = law.bind(plant, square())
 
         def outputs(kinematics, controller=controller, run=run):
             terms = rows.blocks(run.q, run.dq, kinematics=kinematics)
@@ -262,6 +292,25 @@ def test_laws_that_read_no_dynamics_give_the_same_outputs_without_them(nominal):
         for a, b in zip(full, kinematic, strict=True):
             np.testing.assert_array_equal(a, b)
     assert {"fuzzy", "composite", "pd", "msac", "passive"} <= set(checked)
+
+
+def test_reads_dynamics_is_not_inherited(nominal):
+    """A subclass reads M and h unless its own body says otherwise; one that says so
+    wrongly gets its sample outputs evaluated again with every term (the same as the
+    right-hand sides', not NaN)."""
+    from flexarm.controllers import PDController
+
+    class WithH(PDController):  # PD says False; this law adds a share of h
+        def torque(self, obs, z):
+            return super().torque(obs, z) + 1e-3 * obs.arm.h
+
+    class Wrong(WithH):
+        reads_dynamics = False
+
+    assert not PDController.reads_dynamics and WithH.reads_dynamics
+    right, wrong = (simulate(nominal, law(), square(), duration=1.0) for law in (WithH, Wrong))
+    assert np.all(np.isfinite(right.tau))
+    np.testing.assert_array_equal(wrong.tau, right.tau)
 
 
 @pytest.mark.parametrize("method", ["RK45", "LSODA", "batch"])
@@ -296,3 +345,31 @@ def test_a_force_switched_on_does_not_act_before(nominal):
     before = weak.t <= 0.25
     np.testing.assert_array_equal(strong.q[before], weak.q[before])
     assert not np.array_equal(strong.q[~before], weak.q[~before])
+
+
+def test_a_force_timed_ulps_after_a_corner_acts_from_the_corner(nominal):
+    """A force 2 ulps after a corner makes no cut of its own (merged into the corner's):
+    the corner's piece reads it from its first stage on, as a force at the corner itself
+    (before, the first stage missed it: 3e-3 rad on q by 0.5 s, against 1.1e-12 now, the
+    trajectory read 2 ulps later)."""
+    from flexarm.disturbances import Disturbance
+
+    trajectory = square(side=6.3, center=(2.0, 0.0), duration=1.2)  # a corner each 0.3 s
+    corner = trajectory.breakpoints[0]
+
+    def run(at):
+        return simulate(nominal, FuzzyAdaptiveController(), trajectory, duration=0.5,
+                        disturbance=Disturbance(force=5000.0, force_time=float(at)))
+
+    merged, exact = run(corner + 2 * np.spacing(0.5)), run(corner)
+    np.testing.assert_allclose(merged.q, exact.q, rtol=0, atol=1e-9)
+
+
+def test_a_switch_a_subnormal_time_after_the_start_runs(nominal):
+    """A force at 1e-310 s merges into the start (before: a piece of 1e-310 s, on which
+    scipy's Radau raised ValueError)."""
+    from flexarm.disturbances import Disturbance
+
+    result = simulate(nominal, FuzzyAdaptiveController(), square(), duration=0.2,
+                      method="Radau", disturbance=Disturbance(force=5.0, force_time=1e-310))
+    assert result.t[-1] == 0.2 and np.all(np.isfinite(result.y))

@@ -130,15 +130,22 @@ class Controller(ABC):
             does not (False), the observations of the output samples, taken after the
             integration, carry them as NaN, and Pinocchio computes only the kinematics
             there (0.56 against 1.22 µs a sample for the note's arm). The right-hand sides
-            always have every term: the plant needs them. True unless a law says
-            otherwise; a test holds every law that says False to the same outputs either
-            way.
+            always have every term: the plant needs them. Not inherited: True for every
+            class whose own body does not set it (a subclass of a law that reads neither
+            may read them). A test holds every registered law that says False to the
+            same outputs either way; a law that says False wrongly gets non-finite
+            outputs at the samples, which are then evaluated again with every term.
     """
 
     name: ClassVar[str] = "controller"
     state_size: ClassVar[int] = 0
     integration_method: ClassVar[str] = "RK45"
     reads_dynamics: ClassVar[bool] = True
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "reads_dynamics" not in cls.__dict__:  # not inherited (see the class docstring)
+            cls.reads_dynamics = True
 
     def bind(self, plant: FlexibleJointArm, trajectory: Trajectory | None) -> Controller:
         """Check the controller fits the plant and precompute what it needs.

@@ -62,7 +62,6 @@ class TaskComposite(Controller):
         gravity_feedforward: add g(q) [N·m] when the arm has gravity (default True).
     """
 
-    reads_dynamics: ClassVar[bool] = False  # Eq. (11): J, p, ṗ, q̇, q̇_m (and g(q) itself)
     kv: float | tuple[float, ...] = parameter(
         35.0, "N·m·s/rad", "K_v, damping of the fast term K_v (q̇ − q̇_m) (note: 35)",
         bound="nonnegative", per="joint")
@@ -251,6 +250,7 @@ class CompositeController(TaskComposite):
     """
 
     name: ClassVar[str] = "composite"
+    reads_dynamics: ClassVar[bool] = False  # Eq. (11): J, p, ṗ, q̇, q̇_m (and g(q) itself)
     kp: float | tuple[float, ...] = parameter(
         5.19, "N/m", "K_p on the task position error (fuzzy floor λ1(0) h1 = 5.19)",
         bound="nonnegative", per="axis")

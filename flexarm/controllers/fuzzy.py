@@ -67,6 +67,7 @@ class FuzzyAdaptiveController(TaskComposite):
     """
 
     name: ClassVar[str] = "fuzzy"
+    reads_dynamics: ClassVar[bool] = False  # Eq. (11) and the schedule: no M, h
     schedule: GainSchedule = parameter(
         None, doc="the fuzzy adaptation as data (a fuzzy.json of flexarm fuzzy-export); "
         "default the note's", kind="file", loader=load_fuzzy_export,

@@ -214,17 +214,26 @@ def check_animation(
     _visual_model(arm, where)
 
 
-def _check_frames(span: float, fps: float, speed: float, where: str) -> None:
-    """The key frames of ``span`` s (``len(frame_times(...))``) within :data:`MAX_FRAMES`.
+def _frame_count(span: float, fps: float, speed: float) -> float:
+    """How many key frames :func:`frame_times` gives over ``span`` s.
 
-    Counted as a float first: an fps / speed of 1e300 makes it infinite, which no int holds.
+    Both ends and every ``speed / fps`` s; infinite where that is beyond any float (an
+    fps / speed of 1e300).
+    """
+    step = speed / fps
+    frames = span / step + 1e-9 if step > 0 else math.inf
+    return math.floor(frames) + 1 if math.isfinite(frames) else math.inf
+
+
+def _check_frames(span: float, fps: float, speed: float, where: str) -> None:
+    """The key frames of ``span`` s within :data:`MAX_FRAMES`.
 
     Raises:
         ExportError: too many key frames.
     """
-    frames = span * fps / speed + 1e-9
-    if not frames < MAX_FRAMES:  # floor(frames) + 1 > MAX_FRAMES, or not finite
-        count = f"{math.floor(frames) + 1}" if math.isfinite(frames) else "over 1.8e308"
+    frames = _frame_count(span, fps, speed)
+    if frames > MAX_FRAMES:
+        count = f"{frames}" if math.isfinite(frames) else "over 1.8e308"
         raise ExportError(
             f"{where}: {span:g} s at fps = {fps:g} and speed = {speed:g} is {count} key "
             f"frames; at most {MAX_FRAMES} (lower fps or raise speed)")
@@ -233,8 +242,7 @@ def _check_frames(span: float, fps: float, speed: float, where: str) -> None:
 def frame_times(t: np.ndarray, fps: float, speed: float) -> np.ndarray:
     """Simulated times [s] of the key frames: from t[0] every ``speed / fps`` s up to t[-1]."""
     step = speed / fps
-    count = int(math.floor((t[-1] - t[0]) / step + 1e-9)) + 1
-    return t[0] + step * np.arange(count)
+    return t[0] + step * np.arange(int(_frame_count(t[-1] - t[0], fps, speed)))
 
 
 def deflection_scale_for(deflection: np.ndarray) -> float:
