@@ -1,11 +1,13 @@
 """The floor of a batched run of the 100-run stiffness sweep, measured in one process.
 
-With Pinocchio called once per row (``computeAllTerms`` and ``getFrameJacobian``) and the
-compiled fuzzy kernel once per row, a batched run of the benchmark's workload (nominal
-fuzzy runs of 20 s, k = 100..1000 N·m/rad, one chunk of 100 on one core) cannot cost
-less than
+With Pinocchio called once per row (``computeAllTerms`` and ``getFrameJacobian`` at the
+right-hand sides; ``computeJointJacobians`` and ``getFrameJacobian`` at the output samples,
+since the fuzzy law reads no M, h there: ``Controller.reads_dynamics``) and the compiled
+fuzzy kernel once per row, a batched run of the benchmark's workload (nominal fuzzy runs
+of 20 s, k = 100..1000 N·m/rad, one chunk of 100 on one core) cannot cost less than
 
-    (evaluations per run + output samples per run) x (Pinocchio + kernel per row)
+    evaluations per run x (Pinocchio + kernel per row)
+    + output samples per run x (Pinocchio's kinematics + kernel per row)
     + the fixed per-run costs (the scenario rebuilt from its payload, the run's setup
     (``simulate._prepare``), its metrics and the outcome's JSON),
 
@@ -63,6 +65,11 @@ def floors() -> dict[str, float]:
             compute(model, data, q, dq)
             jacobian(model, data, frame_id, frame)
 
+    def kinematics() -> None:
+        for data, q in zip(datas, qs, strict=True):
+            pin.computeJointJacobians(model, data, q)
+            jacobian(model, data, frame_id, frame)
+
     schedule = FuzzyAdaptiveController().schedule
     kernel = _kernel_module()
     if kernel is None:
@@ -76,6 +83,7 @@ def floors() -> dict[str, float]:
         kernel.run_scaled(e_pos, e_vel, schedule._scaling, *args)  # type: ignore[attr-defined]
 
     return {"pinocchio_us_per_row": _best(pinocchio, 500) / rows * 1e6,
+            "pinocchio_kinematics_us_per_row": _best(kinematics, 500) / rows * 1e6,
             "fuzzy_kernel_us_per_row": _best(fuzzy, 500) / runs * 1e6,
             "samples_per_run": float(result.t.size)}
 
@@ -124,8 +132,10 @@ def measure(repeats: int) -> dict[str, Any]:
         for task in some:
             worker.execute_run(task)
         single.append((time.process_time() - clock) / len(some))
-    per_row = numbers["pinocchio_us_per_row"] + numbers["fuzzy_kernel_us_per_row"]
-    rows = (evaluations + numbers["samples_per_run"]) * per_row * 1e-6
+    kernel = numbers["fuzzy_kernel_us_per_row"]
+    rows = (evaluations * (numbers["pinocchio_us_per_row"] + kernel)
+            + numbers["samples_per_run"] * (numbers["pinocchio_kinematics_us_per_row"]
+                                            + kernel)) * 1e-6
     numbers.update({
         "evaluations_per_run": evaluations,
         "fixed_ms_per_run": fixed * 1e3,

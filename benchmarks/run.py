@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import subprocess
@@ -315,24 +316,32 @@ def bench_many(quick: bool) -> dict[str, Any]:
                                          + numbers["batch_floor_fuzzy_us_per_run"])
 
     # the 100-run sweep's runs, one core: one at a time (execute_run, simulate) and in
-    # the sweep's chunks (execute_runs); CPU time beside wall time (the machine is shared)
+    # the sweep's chunks (execute_runs); CPU time beside wall time (the machine is shared:
+    # one pass of the single runs measured 133-188 ms of CPU a run from one process to the
+    # next, so the two are timed in alternating rounds and the best round of each kept)
     tasks = _stiffness_tasks(100)
     single_tasks = tasks[:: (10 if quick else 4)]
     execute_runs(tasks[:2])  # warm
-    wall, cpu = time.perf_counter(), time.process_time()
-    singles = [execute_run(t) for t in single_tasks]
-    single_wall, single_cpu = time.perf_counter() - wall, time.process_time() - cpu
     chunk = chunk_size(len(tasks), 1)
-    wall, cpu = time.perf_counter(), time.process_time()
-    chunks = [o for k in range(0, len(tasks), chunk) for o in execute_runs(tasks[k : k + chunk])]
-    batch_wall, batch_cpu = time.perf_counter() - wall, time.process_time() - cpu
-    assert all(o["status"] == "done" for o in singles + chunks)
+    best = {"single": (math.inf, math.inf), "batch": (math.inf, math.inf)}  # (wall, cpu)
+    for _ in range(1 if quick else 3):
+        wall, cpu = time.perf_counter(), time.process_time()
+        singles = [execute_run(t) for t in single_tasks]
+        timed = (time.perf_counter() - wall, time.process_time() - cpu)
+        best["single"] = min(best["single"], (timed[0] / len(single_tasks),
+                                              timed[1] / len(single_tasks)))
+        wall, cpu = time.perf_counter(), time.process_time()
+        chunks = [o for k in range(0, len(tasks), chunk)
+                  for o in execute_runs(tasks[k : k + chunk])]
+        timed = (time.perf_counter() - wall, time.process_time() - cpu)
+        best["batch"] = min(best["batch"], (timed[0] / len(tasks), timed[1] / len(tasks)))
+        assert all(o["status"] == "done" for o in singles + chunks)
     numbers.update({
-        "single_runs_per_s": len(single_tasks) / single_wall,
-        "batch_runs_per_s": len(tasks) / batch_wall,
+        "single_runs_per_s": 1.0 / best["single"][0],
+        "batch_runs_per_s": 1.0 / best["batch"][0],
         "batch_chunk": chunk,
-        "single_cpu_s_per_run": single_cpu / len(single_tasks),
-        "batch_cpu_s_per_run": batch_cpu / len(tasks),
+        "single_cpu_s_per_run": best["single"][1],
+        "batch_cpu_s_per_run": best["batch"][1],
     })
     numbers["batch_vs_single"] = numbers["batch_runs_per_s"] / numbers["single_runs_per_s"]
     numbers["batch_vs_single_cpu"] = (numbers["single_cpu_s_per_run"]
