@@ -666,12 +666,7 @@ def _sample(loop: _ClosedLoop, t: np.ndarray, X: np.ndarray,
                                                           x_plant[rows, n : 2 * n],
                                                           kinematics=True)
         y_parts.append(np.hstack([true.position, true.velocity]))
-        tau_chunk, logs_chunk = controller.outputs_stacked(obs, z[rows])
-        if not controller.reads_dynamics and not (np.isfinite(tau_chunk).all()
-                                                  and np.isfinite(logs_chunk).all()):
-            # a law that read the NaN M or h after all (reads_dynamics said otherwise)
-            obs = replace(obs, arm=sampler.blocks(q, dq))
-            tau_chunk, logs_chunk = controller.outputs_stacked(obs, z[rows])
+        tau_chunk, logs_chunk = _outputs(controller, obs, z[rows], sampler)
         tau_parts.append(tau_chunk)
         log_parts.append(logs_chunk)
         if loop.progress is not None:
@@ -701,6 +696,26 @@ def _sample(loop: _ClosedLoop, t: np.ndarray, X: np.ndarray,
         rhs_evaluations=loop.evaluations,
         perturbations=MappingProxyType(extra),
     )
+
+
+def _outputs(controller: Controller, obs: Observation, z: np.ndarray,
+             sampler: TermsPass) -> tuple[np.ndarray, np.ndarray]:
+    """``controller.outputs_stacked`` at the samples of ``obs``.
+
+    A law that says it reads no M, h (``reads_dynamics``) is evaluated on NaN M and h;
+    where its outputs then come out non-finite, or it raises, it read them after all,
+    and is evaluated again with every term (a law that reads them otherwise, by a
+    comparison with NaN, is not detected: the declaration is the law's promise).
+    """
+    if controller.reads_dynamics:
+        return controller.outputs_stacked(obs, z)
+    try:
+        tau, logs = controller.outputs_stacked(obs, z)
+        if np.isfinite(tau).all() and np.isfinite(logs).all():
+            return tau, logs
+    except Exception:  # evaluated again below with every term, where it raises for real
+        pass
+    return controller.outputs_stacked(replace(obs, arm=sampler.blocks(obs.q, obs.dq)), z)
 
 
 def _perturbation_series(perturbations: BoundPerturbations, command: np.ndarray,

@@ -296,8 +296,8 @@ def test_laws_that_read_no_dynamics_give_the_same_outputs_without_them(nominal, 
 
 def test_reads_dynamics_is_not_inherited(nominal):
     """A subclass reads M and h unless its own body says otherwise; one that says so
-    wrongly gets its sample outputs evaluated again with every term (the same as the
-    right-hand sides', not NaN)."""
+    wrongly, with NaN outputs or an error at the samples, gets them evaluated again with
+    every term (the same as the right-hand sides', not NaN nor a ValueError)."""
     from flexarm.controllers import PDController
 
     class WithH(PDController):  # PD says False; this law adds a share of h
@@ -307,10 +307,23 @@ def test_reads_dynamics_is_not_inherited(nominal):
     class Wrong(WithH):
         reads_dynamics = False
 
+    class Raises(PDController):  # reads M through a solver that refuses NaN
+        reads_dynamics = False
+
+        def torque(self, obs, z):
+            import scipy.linalg
+
+            return super().torque(obs, z) + 1e-6 * scipy.linalg.solve(obs.arm.M, obs.arm.h)
+
+    class RaisesRight(Raises):
+        pass
+
     assert not PDController.reads_dynamics and WithH.reads_dynamics
-    right, wrong = (simulate(nominal, law(), square(), duration=1.0) for law in (WithH, Wrong))
-    assert np.all(np.isfinite(right.tau))
-    np.testing.assert_array_equal(wrong.tau, right.tau)
+    for wrong_law, right_law in ((Wrong, WithH), (Raises, RaisesRight)):
+        right, wrong = (simulate(nominal, law(), square(), duration=1.0)
+                        for law in (right_law, wrong_law))
+        assert np.all(np.isfinite(right.tau))
+        np.testing.assert_array_equal(wrong.tau, right.tau)
 
 
 @pytest.mark.parametrize("method", ["RK45", "LSODA", "batch"])

@@ -133,8 +133,10 @@ class Controller(ABC):
             always have every term: the plant needs them. Not inherited: True for every
             class whose own body does not set it (a subclass of a law that reads neither
             may read them). A test holds every registered law that says False to the
-            same outputs either way; a law that says False wrongly gets non-finite
-            outputs at the samples, which are then evaluated again with every term.
+            same outputs either way. A law that says False wrongly and so gets
+            non-finite outputs at the samples, or raises there, is evaluated again with
+            every term; one that reads them otherwise (a comparison with NaN) is not
+            detected.
     """
 
     name: ClassVar[str] = "controller"

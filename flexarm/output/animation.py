@@ -217,8 +217,8 @@ def check_animation(
 def _frame_count(span: float, fps: float, speed: float) -> float:
     """How many key frames :func:`frame_times` gives over ``span`` s.
 
-    Both ends and every ``speed / fps`` s; infinite where that is beyond any float (an
-    fps / speed of 1e300).
+    Both ends and every ``speed / fps`` s; infinite where the count is beyond any float
+    (a span of 1e10 s at an fps / speed of 1e300).
     """
     step = speed / fps
     frames = span / step + 1e-9 if step > 0 else math.inf
@@ -233,7 +233,8 @@ def _check_frames(span: float, fps: float, speed: float, where: str) -> None:
     """
     frames = _frame_count(span, fps, speed)
     if frames > MAX_FRAMES:
-        count = f"{frames}" if math.isfinite(frames) else "over 1.8e308"
+        count = (f"{frames}" if frames < 1e15 else
+                 f"{frames:.3g}" if math.isfinite(frames) else "over 1.8e308")
         raise ExportError(
             f"{where}: {span:g} s at fps = {fps:g} and speed = {speed:g} is {count} key "
             f"frames; at most {MAX_FRAMES} (lower fps or raise speed)")
