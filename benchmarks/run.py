@@ -323,19 +323,20 @@ def bench_many(quick: bool) -> dict[str, Any]:
     single_tasks = tasks[:: (10 if quick else 4)]
     execute_runs(tasks[:2])  # warm
     chunk = chunk_size(len(tasks), 1)
-    best = {"single": (math.inf, math.inf), "batch": (math.inf, math.inf)}  # (wall, cpu)
+    rounds = {
+        "single": (single_tasks, lambda: [execute_run(t) for t in single_tasks]),
+        "batch": (tasks, lambda: [o for k in range(0, len(tasks), chunk)
+                                  for o in execute_runs(tasks[k : k + chunk])]),
+    }
+    best = {name: (math.inf, math.inf) for name in rounds}  # (wall, cpu) per run
     for _ in range(1 if quick else 3):
-        wall, cpu = time.perf_counter(), time.process_time()
-        singles = [execute_run(t) for t in single_tasks]
-        timed = (time.perf_counter() - wall, time.process_time() - cpu)
-        best["single"] = min(best["single"], (timed[0] / len(single_tasks),
-                                              timed[1] / len(single_tasks)))
-        wall, cpu = time.perf_counter(), time.process_time()
-        chunks = [o for k in range(0, len(tasks), chunk)
-                  for o in execute_runs(tasks[k : k + chunk])]
-        timed = (time.perf_counter() - wall, time.process_time() - cpu)
-        best["batch"] = min(best["batch"], (timed[0] / len(tasks), timed[1] / len(tasks)))
-        assert all(o["status"] == "done" for o in singles + chunks)
+        for name, (runs_of, work) in rounds.items():
+            wall, cpu = time.perf_counter(), time.process_time()
+            outcomes = work()
+            per_run = ((time.perf_counter() - wall) / len(runs_of),
+                       (time.process_time() - cpu) / len(runs_of))
+            best[name] = min(best[name], per_run)
+            assert all(o["status"] == "done" for o in outcomes)
     numbers.update({
         "single_runs_per_s": 1.0 / best["single"][0],
         "batch_runs_per_s": 1.0 / best["batch"][0],

@@ -104,17 +104,10 @@ def test_a_corner_ulps_before_the_end_runs(nominal, method):
     --duration 45` did so on the default square (third corner 44.99999999999999 s).
     The corner merged into the end, the last piece must still not read the next side's
     v_d (the printed reference model integrates it: p_m stays p_d)."""
-    from flexarm import simulate_many
-    from flexarm.batch import Run
-
     trajectory = square(duration=4.0)
     corner = trajectory.breakpoints[0]
     assert 0 < 1.0 - corner <= np.spacing(1.0)
-    kwargs = dict(duration=1.0, reference=ReferenceModel(form="printed"))
-    if method == "batch":
-        result = simulate_many([Run(nominal, PassiveController(), trajectory, **kwargs)])[0].result
-    else:
-        result = simulate(nominal, PassiveController(), trajectory, method=method, **kwargs)
+    result = _printed_reference_run(nominal, trajectory, 1.0, method)
     assert result.t[-1] == 1.0
     assert np.abs(result.y_ref[:, :2] - result.p_d).max() < 1e-13
     pd = simulate(nominal, FuzzyAdaptiveController(), trajectory, duration=1.0,
@@ -333,16 +326,21 @@ def test_a_piece_ends_on_its_own_inputs(nominal, method):
     printed form integrates v_d (ṗ_m = v_d), so from p_m(0) = p_d(0) it is p_d to
     rounding through every corner; evaluated at the corner itself, the next side's v_d
     leaked in: 5.9e-4 m by t = 3 s (RK45, 364 evaluations against 76 now)."""
+    trajectory = square(side=6.3, center=(2.0, 0.0), duration=6.0)  # corners every 1.5 s
+    result = _printed_reference_run(nominal, trajectory, 3.0, method)
+    assert np.abs(result.y_ref[:, :2] - result.p_d).max() < 1e-13
+
+
+def _printed_reference_run(plant, trajectory, duration, method):
+    """The unforced plant with the reference model's printed form (ṗ_m = v_d, so p_m is
+    p_d to rounding), by ``method`` or through ``simulate_many`` ("batch")."""
     from flexarm import simulate_many
     from flexarm.batch import Run
 
-    trajectory = square(side=6.3, center=(2.0, 0.0), duration=6.0)  # corners every 1.5 s
-    kwargs = dict(duration=3.0, reference=ReferenceModel(form="printed"))
+    kwargs = dict(duration=duration, reference=ReferenceModel(form="printed"))
     if method == "batch":
-        result = simulate_many([Run(nominal, PassiveController(), trajectory, **kwargs)])[0].result
-    else:
-        result = simulate(nominal, PassiveController(), trajectory, method=method, **kwargs)
-    assert np.abs(result.y_ref[:, :2] - result.p_d).max() < 1e-13
+        return simulate_many([Run(plant, PassiveController(), trajectory, **kwargs)])[0].result
+    return simulate(plant, PassiveController(), trajectory, method=method, **kwargs)
 
 
 def test_a_force_switched_on_does_not_act_before(nominal):
