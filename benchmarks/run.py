@@ -351,11 +351,11 @@ def bench_many(quick: bool) -> dict[str, Any]:
     # a run in a batch against the same run alone, and against a tight single run
     runs = [Run(nominal_plant(k), FuzzyAdaptiveController(), square(), duration=20.0)
             for k in np.linspace(100.0, 1000.0, 64)]
-    together = simulate_many(runs)
+    together = simulate_many(runs, progress=False)
     picks = list(range(0, 64, 16 if quick else 7))
     deviation = 0.0
     for j in picks:
-        alone = simulate_many([runs[j]])[0].result
+        alone = simulate_many([runs[j]], progress=False)[0].result
         assert alone is not None and together[j].result is not None
         deviation = max(deviation, float(np.max(np.linalg.norm(
             alone.position - together[j].result.position, axis=1))))

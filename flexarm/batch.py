@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -185,7 +186,7 @@ def simulate_many(
     runs: Sequence[Run],
     *,
     detect_stiffness: bool = True,
-    progress: bool = False,
+    progress: bool = True,
 ) -> list[Outcome]:
     """Simulate many runs, integrating the compatible ones together (module docstring).
 
@@ -198,7 +199,7 @@ def simulate_many(
     Args:
         runs: the runs.
         detect_stiffness: move a run that the stiffness test finds stiff to LSODA.
-        progress: show a progress bar (tqdm) of finished runs.
+        progress: a progress bar (tqdm) of finished runs on stderr; ``False`` for none.
 
     Returns:
         One :class:`Outcome` per run, in order. Never raises for a run's failure: the
@@ -255,7 +256,7 @@ def simulate_many(
 def _progress_bar(total: int) -> Any:
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="run", desc="simulate_many")
+    return tqdm(total=total, unit="run", desc="simulate_many", file=sys.stderr)
 
 
 def _alone(run: Run, method: str, reason: str) -> Outcome:

@@ -16,6 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
+from doc_examples import blocks, small
 
 import flexarm
 
@@ -90,15 +91,22 @@ def test_wheel_and_sdist_hold_the_run_time_data(dist):
     assert extras == {"examples", "bench", "docs", "test"}, extras
 
 
-README_LIBRARY = """
-import flexarm
+def _readme_blocks(kind):
+    return [b for b in blocks(ROOT / "README.md") if b.kind == kind]
 
-arm = flexarm.load_arm()
-plant = flexarm.FlexibleJointArm(arm, flexarm.LinearJoints(stiffness=500.0, motor_inertia=1.0))
-result = flexarm.simulate(plant, flexarm.FuzzyAdaptiveController(), flexarm.square())
-print(result.position[-1], result.logs["Kp1"].min())
-print(repr(result))
-"""
+
+def test_ci_runs_the_readme_commands_in_order():
+    """.ci/run ends with the README's first two commands, verbatim: the plain install and
+    its run, then the editable install with the test extras and the test command."""
+    commands = [b.text.strip() for b in _readme_blocks("bash")[:2]]
+    assert "pip install ." in commands[0] and 'pip install -e ".[test]"' in commands[1]
+    lines = [line for line in (ROOT / ".ci" / "run").read_text().splitlines()
+             if line and not line.startswith("#")]
+    assert lines[-2:] == commands
+
+
+def _numba_files(folder: Path) -> list[Path]:
+    return sorted(p for pattern in ("*.nbi", "*.nbc") for p in folder.rglob(pattern))
 
 
 @pytest.mark.slow
@@ -107,13 +115,18 @@ def test_wheel_in_a_fresh_venv_runs_the_readme_commands_from_an_empty_folder(dis
     cache) in a new virtual environment; then, in an empty folder, every command of the
     README's table that runs in seconds: the note's nominal run, an animation, URDF show
     and edit (a shipped URDF by name), the fuzzy export, the keys, a two-run local sweep
-    and its report, ``python -m flexarm`` and the README's library snippet."""
+    and its report, ``python -m flexarm`` and the README's library snippet (as a script).
+    Nothing is written into the installed package (numba's cache goes to the user's cache
+    folder), so that an editable install into the same environment afterwards (the
+    README's second command) replaces it cleanly: ``flexarm --version`` and a run work."""
     wheel, _ = dist
     venv = tmp_path / "venv"
     started = time.perf_counter()
     _run([sys.executable, "-m", "venv", str(venv)], tmp_path)
     python, flexarm_cmd = venv / "bin" / "python", venv / "bin" / "flexarm"
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("PYTHONPATH", "VIRTUAL_ENV", "FLEXARM_CACHE_DIR", "NUMBA_CACHE_DIR")}
+    env["XDG_CACHE_HOME"] = str(tmp_path / "user-cache")  # the platform's user cache folder
     # --no-compile: pip's byte-compilation of every installed module is half of the
     # install time (130 s -> 65 s here); the modules that run compile on first import
     _run([str(python), "-m", "pip", "install", "-q", "--no-compile",
@@ -154,8 +167,11 @@ def test_wheel_in_a_fresh_venv_runs_the_readme_commands_from_an_empty_folder(dis
         cli("fuzzy-export", "--out", "out/fuzzy")
         assert (work / "out" / "fuzzy" / "fuzzy.json").is_file()
         assert "controller.kv" in cli("keys")
-        snippet = _run([str(python), "-c", README_LIBRARY], work, env=env).stdout
-        assert "SimulationResult(controller: fuzzy" in snippet
+        (work / "readme.py").write_text(small(_readme_blocks("python")[0].text))
+        snippet = _run([str(python), "readme.py"], work, env=env)
+        lines = snippet.stdout.splitlines()  # one run, three batched ones, the tune
+        assert len(lines) == 5 and lines[-1].startswith("{'controller.kv': "), lines
+        assert "error" not in snippet.stderr.lower(), snippet.stderr
         # the docs report.md links are in the installed package
         docs = _run([str(python), "-c", "from importlib import resources; print(len(("
                      "resources.files('flexarm') / 'docs' / 'reproduction.md').read_text()))"],
@@ -183,5 +199,17 @@ def test_wheel_in_a_fresh_venv_runs_the_readme_commands_from_an_empty_folder(dis
     total = time.perf_counter() - started
     print(f"fresh venv: install {installed:.0f} s, commands {total - installed:.0f} s")
     assert sorted(p.name for p in work.iterdir()) == ["heavy.toml", "heavy.urdf", "out",
-                                                     "pd-soft.html", "runs"]
-
+                                                     "pd-soft.html", "readme.py", "runs"]
+    package = Path(where)
+    assert not _numba_files(package), _numba_files(package)  # nothing written into it
+    assert _numba_files(tmp_path / "user-cache" / "flexarm" / "numba")
+    # the README's second command into the same environment: editable, from this checkout
+    _run([str(python), "-m", "pip", "install", "-q", "--no-deps", "--disable-pip-version-check",
+          "-e", str(ROOT)], tmp_path, env=env)
+    assert not package.exists(), sorted(package.rglob("*"))  # pip removed it, whole
+    where = _run([str(python), "-c", "import flexarm, pathlib; print(pathlib.Path("
+                  "flexarm.__file__).parent)"], work, env=env).stdout.strip()
+    assert where == str(ROOT / "flexarm"), where
+    assert cli("--version").strip() == f"flexarm {flexarm.__version__}"
+    cli("simulate", "--controller", "fuzzy", "--plant", "nominal", "--duration", "2", "--out",
+        "out/editable")

@@ -42,6 +42,7 @@ from typing import Any, Literal, cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from flexarm.cache import numba_cache
 from flexarm.errors import FuzzyError
 from flexarm.fuzzy.sets import (
     GAUSS_REACH,
@@ -93,7 +94,8 @@ def _kernel_module() -> ModuleType | None:
     if choice == "numpy":
         return None
     try:
-        from flexarm.fuzzy import kernel
+        with numba_cache():  # compiled kernels cached per user, not in the package folder
+            from flexarm.fuzzy import kernel
     except Exception as exc:  # no numba, or one that cannot load (version, cache folder)
         if choice == "numba":
             raise FuzzyError(f"{_KERNEL_VARIABLE}=numba but numba does not import ({exc}); "

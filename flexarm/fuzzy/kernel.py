@@ -28,8 +28,9 @@ with the number of arguments and one control step is a few microseconds):
   row (where the scan starts for alpha below the indexed range), column 1 + i the first
   row whose mu is not below the lower bound of bucket ``bucket0 + i``.
 
-Importing this module imports numba and compiles (or loads from numba's cache) the
-kernels; the engine does it on first use, so that ``import flexarm`` stays light.
+Importing this module imports numba and compiles (or loads from the per-user cache of
+:mod:`flexarm.cache`, never the package folder) the kernels; the engine does it on first
+use, inside :func:`flexarm.cache.numba_cache`, so that ``import flexarm`` stays light.
 """
 
 from __future__ import annotations

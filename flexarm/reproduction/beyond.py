@@ -128,7 +128,7 @@ def monte_carlo(footprint: float, out: Path, samples: int, workers: int | None
         spec = SweepSpec(s, tuple(c.kind for c in members), variations, samples=samples,
                          seed=16)
         folder = out / "".join(ch if ch.isalnum() else "-" for ch in name.lower())
-        run_sweep(spec, folder, workers=workers)
+        run_sweep(spec, folder, workers=workers, progress=False)
         with ResultStore(folder, create=False) as store:
             records = sorted(store.records(), key=lambda r: r.seq)
         for config in members:

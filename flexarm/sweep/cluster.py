@@ -18,13 +18,17 @@ relative file paths, the same files at the same paths. Start one with::
 
 from __future__ import annotations
 
+import ast
 import contextlib
 import logging
 import os
 import signal
+import sys
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
+from types import FrameType
 from typing import Any
 
 from flexarm.errors import ClusterError, missing_dependency
@@ -182,10 +186,70 @@ def open_cluster(
         yield from _local_cluster(distributed, count)
 
 
+def _guarded_lines(tree: ast.Module) -> list[tuple[int, int]]:
+    """Line ranges of a script that run only when it is ``__main__``.
+
+    The body of ``if __name__ == "__main__":`` (either way round), the ``else`` of ``!=``.
+    """
+    main = {ast.dump(ast.Name("__name__", ast.Load())), ast.dump(ast.Constant("__main__"))}
+    ranges = []
+    for node in ast.walk(tree):
+        test = getattr(node, "test", None)
+        if not (isinstance(node, ast.If) and isinstance(test, ast.Compare)
+                and len(test.ops) == 1
+                and {ast.dump(test.left), ast.dump(test.comparators[0])} == main):
+            continue
+        branch = node.body if isinstance(test.ops[0], ast.Eq) else \
+            node.orelse if isinstance(test.ops[0], ast.NotEq) else []
+        if branch:
+            ranges.append((branch[0].lineno, branch[-1].end_lineno or branch[-1].lineno))
+    return ranges
+
+
+def check_main_guard() -> None:
+    """Stop a script that would start worker processes from its unguarded top level.
+
+    Dask starts its workers with multiprocessing's "spawn" method, which runs the main
+    script again in every worker; a script whose code is not under
+    ``if __name__ == "__main__":`` then starts clusters from its workers, and the user sees
+    Dask's "Nanny failed to start" (and a folder "in use"), neither naming the cause. Read
+    from the script's source (its syntax tree) and the caller's line in it; anything else
+    (a notebook, ``python -c``, a guarded script, the "fork" method) passes.
+
+    Raises:
+        SystemExit: (2) after one ``error:`` line on stderr that names the guard.
+    """
+    import dask
+
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if main is None or not path or \
+            dask.config.get("distributed.worker.multiprocessing-method", "spawn") == "fork":
+        return
+    frame: FrameType | None = sys._getframe(1)
+    while frame is not None and not (frame.f_globals is vars(main)
+                                     and frame.f_code.co_name == "<module>"):
+        frame = frame.f_back
+    if frame is None:  # called from another thread, or not from the script's top level
+        return
+    try:
+        tree = ast.parse(Path(path).read_text(encoding="utf-8"))
+    except (OSError, SyntaxError, ValueError, UnicodeDecodeError):
+        return
+    line = frame.f_lineno
+    if any(first <= line <= last for first, last in _guarded_lines(tree)):
+        return
+    print(f"error: {Path(path).name} starts Dask worker processes, which run the script "
+          "again: put its code under 'if __name__ == \"__main__\":' (multiprocessing's "
+          "spawn method needs it)", file=sys.stderr, flush=True)
+    raise SystemExit(2)
+
+
 def _local_cluster(distributed: Any, count: int) -> Iterator[Connection]:
     """The body of :func:`open_cluster` for a local cluster of ``count`` workers."""
     import dask
 
+    check_main_guard()
     try:
         # the nannies copy the configuration when created: their workers, restarts
         # included, run without the profiler

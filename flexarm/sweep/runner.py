@@ -27,7 +27,7 @@ from typing import Any
 
 from flexarm.errors import ExportError
 from flexarm.output.results import write_columns
-from flexarm.sweep.cluster import ClusterError, Connection, open_cluster
+from flexarm.sweep.cluster import ClusterError, Connection, check_main_guard, open_cluster
 from flexarm.sweep.spec import Run, SweepSpec
 from flexarm.sweep.store import ResultStore, RunRecord
 from flexarm.sweep.worker import execute_runs, payload
@@ -165,7 +165,7 @@ def run_sweep(
     scheduler: str | None = None,
     retry_failed: bool = False,
     keep_timeseries: bool = False,
-    progress: bool = False,
+    progress: bool = True,
 ) -> SweepSummary:
     """Run (or resume) a sweep on Dask, storing every run in ``out/results.sqlite``.
 
@@ -177,7 +177,8 @@ def run_sweep(
         retry_failed: run again the runs stored as failed.
         keep_timeseries: write each run's time series to ``out/timeseries/<id>.csv``
             (for the runs executed in this invocation).
-        progress: show a progress bar (and one line of plan and summary) on stderr.
+        progress: a progress bar (and one line of plan and summary) on stderr; ``False``
+            for none.
 
     Returns:
         What this invocation did.
@@ -193,6 +194,8 @@ def run_sweep(
         raise ClusterError("give --workers (a local cluster) or --scheduler, not both")
     if workers is not None and workers < 1:
         raise ClusterError(f"--workers must be >= 1, got {workers}")
+    if scheduler is None:
+        check_main_guard()  # before anything is written
     out = Path(out)
     runs = spec.runs()
     created = not out.exists()

@@ -136,7 +136,7 @@ def execute_runs(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
                 runs.append((i, run, trajectory))
             except FlexarmError as exc:
                 outs[i]["error"] = f"{type(exc).__name__}: {exc}"
-        outcomes = simulate_many([run for _, run, _ in runs])
+        outcomes = simulate_many([run for _, run, _ in runs], progress=False)
         for (i, _, trajectory), outcome in zip(runs, outcomes, strict=True):
             try:
                 if outcome.error is not None:

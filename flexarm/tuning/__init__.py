@@ -34,7 +34,7 @@ def tune(
     workers: int | None = None,
     scheduler: str | None = None,
     in_flight: int | None = None,
-    progress: bool = False,
+    progress: bool = True,
 ) -> TuneResult:
     """Tune parameters of one or several scenarios at once (``flexarm tune`` as a call).
 
@@ -58,7 +58,8 @@ def tune(
         workers: local Dask worker processes (default one per core).
         scheduler: an existing Dask scheduler's address instead.
         in_flight: trials evaluated at once (default: enough for every worker).
-        progress: show a progress bar on stderr.
+        progress: a progress bar (trials done, best so far) and a summary on stderr;
+            ``False`` for none.
 
     Returns:
         The :class:`TuneResult`: the study, the best parameters and value, the best

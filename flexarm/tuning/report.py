@@ -267,7 +267,7 @@ def _markdown(spec: TuneSpec, trials: list[Any], best: Any, attrs: Mapping[str, 
     lines += [header, "|---|---|---|---|---|"]
     baseline = attrs.get("baseline", {})
     for b in spec.bases:
-        columns = [baseline.get(b.name, {}),
+        columns: list[dict[str, Any]] = [baseline.get(b.name, {}),
                    start_trial.user_attrs.get("scenarios", {}).get(b.name, {}) if start_trial
                    else {},
                    best.user_attrs.get("scenarios", {}).get(b.name, {}) if best else {}]
@@ -295,7 +295,7 @@ def _markdown(spec: TuneSpec, trials: list[Any], best: Any, attrs: Mapping[str, 
             # one line per kind of reason: numbers (times, states) replaced by #
             why = re.sub(r"(?<![A-Za-z_])-?\d[\d.]*(e[-+]?\d+)?", "#",
                          str(t.user_attrs.get("infeasible_reason", "?")))
-            why = re.sub(r"\[[#\s,]*\]", "[...]", why)[:160]
+            why = re.sub(r"\[[#\s,]*\]", "[...]", why)
             reasons[why] = reasons.get(why, 0) + 1
     if reasons:
         lines += ["", "## Infeasible trials", "", "| trials | reason |", "|---|---|"]

@@ -31,7 +31,7 @@ from typing import Any
 
 from flexarm.errors import ClusterError, ExportError, ScenarioError, Terminated
 from flexarm.scenario import Scenario
-from flexarm.sweep.cluster import Connection, open_cluster
+from flexarm.sweep.cluster import Connection, check_main_guard, open_cluster
 from flexarm.sweep.runner import _folder_lock, _lost
 from flexarm.sweep.worker import execute_run, payload
 from flexarm.tuning.spec import TuneSpec
@@ -331,6 +331,8 @@ def run_tune(
         raise ScenarioError(f"in_flight must be >= 1, got {in_flight}")
     if workers is not None and scheduler is not None:
         raise ClusterError("give --workers (a local cluster) or --scheduler, not both")
+    if scheduler is None:
+        check_main_guard()  # before anything is written
     out = Path(out)
     ran, execution, description = 0, 0.0, ""
     with _folder_lock(out, "tune"):
@@ -489,10 +491,10 @@ def _execute(study: Any, spec: TuneSpec, connection: Connection, trials: int,
                     infeasible += 1
                 finished += 1
                 ran += 1
-                bar.update(1)
-                bar.set_postfix_str(
+                bar.set_postfix_str(  # before update, which redraws: the last line is final
                     f"best {'-' if best is None else f'{best:.4g}'}, infeasible {infeasible}, "
                     f"in flight {len(open_trials)}", refresh=False)
+                bar.update(1)
         return ran
     except BaseException:
         _interrupt(study, list(open_trials), {n: o.trial.params for n, o in open_trials.items()})

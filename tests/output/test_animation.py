@@ -424,11 +424,24 @@ def test_example_writes_the_nominal_animation(tmp_path):
 # ----------------------------------------------------------------------------- the browser
 
 
+#: Where Chromium is when it is not on PATH: Debian's package (apt-get install chromium)
+#: puts its wrapper in /usr/bin and the binary in /usr/lib/chromium; other distributions'.
+CHROMIUM_PATHS = ("/usr/bin/chromium", "/usr/lib/chromium/chromium", "/usr/bin/chromium-browser",
+                  "/snap/bin/chromium", "/usr/bin/google-chrome")
+
+
 def _chromium() -> str:
+    """The headless browser: $CHROMIUM, then PATH, then the usual install paths."""
+    chosen = os.environ.get("CHROMIUM")
+    if chosen:
+        return chosen
     for name in ("chromium", "chromium-browser", "google-chrome"):
         found = shutil.which(name)
         if found:
             return found
+    for path in CHROMIUM_PATHS:
+        if os.access(path, os.X_OK):
+            return path
     if os.environ.get("CI") == "true":
         pytest.fail("CI must run the browser test: install chromium (apt-get install chromium)")
     pytest.skip("headless Chromium is not installed (apt-get install chromium)")
