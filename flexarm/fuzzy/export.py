@@ -15,19 +15,24 @@ import os
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from flexarm.errors import ExportError, FuzzyError
 from flexarm.fuzzy.engine import AREA_RULES, CENTER_RULES, MamdaniSystem
-from flexarm.fuzzy.schedule import FuzzyGainSchedule, GainSchedule, InputGains, OutputGains
+from flexarm.fuzzy.schedule import (
+    EXPORT_FORMAT,
+    OUTPUTS,
+    FuzzyGainSchedule,
+    GainSchedule,
+    InputGains,
+    OutputGains,
+)
 from flexarm.fuzzy.sets import set_from_dict
+from flexarm.fuzzy.type2 import TYPE2_SETS, TYPE_REDUCTIONS, IntervalType2Schedule
 from flexarm.parameters import Parameter, check_value
-
-if TYPE_CHECKING:
-    from flexarm.fuzzy.type2 import IntervalType2Schedule
 
 __all__ = [
     "EXPORT_FORMAT",
@@ -39,15 +44,6 @@ __all__ = [
     "write_fuzzy_export",
 ]
 
-EXPORT_FORMAT = "flexarm-fuzzy/1"
-"""Value of the ``format`` key of ``fuzzy.json``."""
-
-_OUTPUTS = {  # output -> (inputs in the note's order, system of the schedule)
-    "lambda1": (("u1", "u3"), "position"),
-    "lambda2": (("u2", "u4"), "position"),
-    "lambda3": (("u3",), "velocity"),
-    "lambda4": (("u4",), "velocity"),
-}
 _ENTRY_KEYS = ("inputs", "input_gains", "input_sets", "output_universe", "output_points",
                "output_sets", "area_rule", "center_rule", "rules", "output_gain")
 
@@ -130,49 +126,14 @@ def write_fuzzy_export(schedule: GainSchedule, out_dir: str | os.PathLike[str],
     return paths
 
 
-def schedule_to_dict(schedule: FuzzyGainSchedule | IntervalType2Schedule) -> dict[str, Any]:
-    """The ``fuzzy.json`` document of a schedule, as plain data.
+def schedule_to_dict(schedule: GainSchedule) -> dict[str, Any]:
+    """The ``fuzzy.json`` document of a schedule, as plain data: ``schedule.to_dict()``.
 
-    Args:
-        schedule: the schedule, type-1 or interval type-2.
-
-    Returns:
-        ``{"format": EXPORT_FORMAT, "lambda1": {...}, ..., "lambda4": {...}}``; an interval
-        type-2 schedule has its type-1 sets there and a ``"type2"`` entry
-        ``{"footprint": f, "type_reduction": "km" | "nie-tan", "sets": ...}``: every set's
-        width is uncertain in [σ (1 − f), σ (1 + f)] (:mod:`flexarm.fuzzy.type2`).
+    ``{"format": EXPORT_FORMAT, "lambda1": {...}, ..., "lambda4": {...}}``; an interval
+    type-2 schedule has its type-1 sets there and a ``"type2"`` entry
+    (:meth:`flexarm.fuzzy.type2.IntervalType2Schedule.to_dict`).
     """
-    type2 = None
-    if not isinstance(schedule, FuzzyGainSchedule):
-        type2 = {"footprint": schedule.footprint, "type_reduction": schedule.type_reduction,
-                 "sets": _TYPE2_SETS}
-        schedule = schedule.base
-    g, h = schedule.input_gains, schedule.output_gains
-    gains = {"position": ([g.position, g.velocity], h.position),
-             "velocity": ([g.velocity], h.velocity)}
-    systems = {"position": schedule.position_system, "velocity": schedule.velocity_system}
-    doc: dict[str, Any] = {"format": EXPORT_FORMAT}
-    for key, (inputs, kind) in _OUTPUTS.items():
-        system = systems[kind]
-        input_gains, output_gain = gains[kind]
-        doc[key] = {
-            "inputs": list(inputs),
-            "input_gains": input_gains,
-            "input_sets": [[s.to_dict() for s in sets] for sets in system.input_sets],
-            "output_universe": list(system.output_universe),
-            "output_points": system.output_points,
-            "output_sets": [s.to_dict() for s in system.output_sets],
-            "area_rule": system.area_rule,
-            "center_rule": system.center_rule,
-            "rules": [{"if": list(ant), "then": k} for ant, k in system.rules],
-            "output_gain": output_gain,
-        }
-    if type2 is not None:
-        doc["type2"] = type2
-    return doc
-
-
-_TYPE2_SETS = "uncertain width: sigma in [sigma (1 - footprint), sigma (1 + footprint)]"
+    return schedule.to_dict()
 
 
 #: The note's fuzzy.json is 28 kB; a file far larger is not a fuzzy system.
@@ -229,12 +190,12 @@ def schedule_from_dict(doc: object) -> FuzzyGainSchedule | IntervalType2Schedule
         raise FuzzyError(f"expected a JSON object at the top level, got {type(doc).__name__}")
     if doc.get("format") != EXPORT_FORMAT:
         raise FuzzyError(f"format: must be {EXPORT_FORMAT!r}, got {doc.get('format')!r}")
-    unknown = sorted(str(k) for k in doc if k not in ("format", "type2") and k not in _OUTPUTS)
+    unknown = sorted(str(k) for k in doc if k not in ("format", "type2") and k not in OUTPUTS)
     if unknown:
-        raise FuzzyError(f"unknown top-level key(s) {unknown}; expected {list(_OUTPUTS)} "
+        raise FuzzyError(f"unknown top-level key(s) {unknown}; expected {list(OUTPUTS)} "
                          "and optionally type2")
     parsed = {}
-    for key, (inputs, _) in _OUTPUTS.items():
+    for key, (inputs, _) in OUTPUTS.items():
         if key not in doc:
             raise FuzzyError(f"{key}: missing")
         parsed[key] = _entry(doc[key], key, inputs)
@@ -257,8 +218,6 @@ def schedule_from_dict(doc: object) -> FuzzyGainSchedule | IntervalType2Schedule
 
 def _type2_from_dict(entry: object, base: FuzzyGainSchedule) -> IntervalType2Schedule:
     """The ``type2`` entry of a document on its type-1 schedule."""
-    from flexarm.fuzzy.type2 import TYPE_REDUCTIONS, IntervalType2Schedule
-
     if not isinstance(entry, Mapping):
         raise FuzzyError(f"type2: expected an object, got {type(entry).__name__}")
     unknown = sorted(str(k) for k in entry if k not in ("footprint", "type_reduction", "sets"))
@@ -267,8 +226,8 @@ def _type2_from_dict(entry: object, base: FuzzyGainSchedule) -> IntervalType2Sch
     for key in ("footprint", "type_reduction"):
         if key not in entry:
             raise FuzzyError(f"type2.{key}: missing")
-    if entry.get("sets", _TYPE2_SETS) != _TYPE2_SETS:
-        raise FuzzyError(f"type2.sets: must be {_TYPE2_SETS!r}, got {entry['sets']!r}")
+    if entry.get("sets", TYPE2_SETS) != TYPE2_SETS:
+        raise FuzzyError(f"type2.sets: must be {TYPE2_SETS!r}, got {entry['sets']!r}")
     if entry["type_reduction"] not in TYPE_REDUCTIONS:
         raise FuzzyError(f"type2.type_reduction: must be one of {TYPE_REDUCTIONS}, got "
                          f"{entry['type_reduction']!r}")

@@ -103,6 +103,19 @@ class GainSchedule(Protocol):
         ...
 
 
+EXPORT_FORMAT = "flexarm-fuzzy/1"
+"""Value of the ``format`` key of ``fuzzy.json``."""
+
+#: The outputs of ``fuzzy.json``: output -> (inputs in the note's order, system of the
+#: schedule).
+OUTPUTS = {
+    "lambda1": (("u1", "u3"), "position"),
+    "lambda2": (("u2", "u4"), "position"),
+    "lambda3": (("u3",), "velocity"),
+    "lambda4": (("u4",), "velocity"),
+}
+
+
 @dataclass(frozen=True)
 class FuzzyGainSchedule:
     """The note's decentralised type-1 fuzzy adaptation, one pair of systems for all axes.
@@ -199,10 +212,33 @@ class FuzzyGainSchedule:
         return dataclasses.replace(self, input_gains=input_gains, output_gains=output_gains)
 
     def to_dict(self) -> dict[str, Any]:
-        """The ``fuzzy.json`` document (:func:`flexarm.fuzzy.export.schedule_to_dict`)."""
-        from flexarm.fuzzy.export import schedule_to_dict  # export imports this module
+        """The ``fuzzy.json`` document, as plain data (read back by :mod:`.export`).
 
-        return schedule_to_dict(self)
+        ``{"format": EXPORT_FORMAT, "lambda1": {...}, ..., "lambda4": {...}}``: per output
+        of the note its inputs, gains, sets, universe, points, rules and rules of area and
+        centre, every detail the engine runs.
+        """
+        g, h = self.input_gains, self.output_gains
+        gains = {"position": ([g.position, g.velocity], h.position),
+                 "velocity": ([g.velocity], h.velocity)}
+        systems = {"position": self.position_system, "velocity": self.velocity_system}
+        doc: dict[str, Any] = {"format": EXPORT_FORMAT}
+        for key, (inputs, kind) in OUTPUTS.items():
+            system = systems[kind]
+            input_gains, output_gain = gains[kind]
+            doc[key] = {
+                "inputs": list(inputs),
+                "input_gains": input_gains,
+                "input_sets": [[s.to_dict() for s in sets] for sets in system.input_sets],
+                "output_universe": list(system.output_universe),
+                "output_points": system.output_points,
+                "output_sets": [s.to_dict() for s in system.output_sets],
+                "area_rule": system.area_rule,
+                "center_rule": system.center_rule,
+                "rules": [{"if": list(ant), "then": k} for ant, k in system.rules],
+                "output_gain": output_gain,
+            }
+        return doc
 
 
 def scaled_lambdas(bank: Any, scaling: NDArray[np.float64],

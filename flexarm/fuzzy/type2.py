@@ -68,6 +68,7 @@ from flexarm.fuzzy.schedule import FuzzyGainSchedule, InputGains, OutputGains, s
 from flexarm.fuzzy.sets import Gauss, GaussLeftShoulder, GaussRightShoulder, MembershipSet
 
 __all__ = [
+    "TYPE2_SETS",
     "TYPE_REDUCTIONS",
     "IntervalType2Bank",
     "IntervalType2Schedule",
@@ -315,6 +316,11 @@ def _switch_extreme(b: NDArray[np.float64], left: NDArray[np.float64],
     return np.asarray(pick(ratio, axis=1))
 
 
+#: The ``sets`` of a ``fuzzy.json``'s ``type2`` entry: how the type-1 sets become
+#: interval type-2 ones.
+TYPE2_SETS = "uncertain width: sigma in [sigma (1 - footprint), sigma (1 + footprint)]"
+
+
 @dataclass(frozen=True)
 class IntervalType2Schedule:
     """The note's decentralised adaptation with interval type-2 sets (module docstring).
@@ -382,7 +388,11 @@ class IntervalType2Schedule:
         return dataclasses.replace(self, base=self.base.with_gains(input_gains, output_gains))
 
     def to_dict(self) -> dict[str, Any]:
-        """The ``fuzzy.json`` document: the base's, and a ``type2`` entry."""
-        from flexarm.fuzzy.export import schedule_to_dict
+        """The ``fuzzy.json`` document: the base's, and a ``type2`` entry.
 
-        return schedule_to_dict(self)
+        ``{"footprint": f, "type_reduction": "km" | "nie-tan", "sets": TYPE2_SETS}``: every
+        set's width is uncertain in [σ (1 − f), σ (1 + f)].
+        """
+        return {**self.base.to_dict(), "type2": {
+            "footprint": self.footprint, "type_reduction": self.type_reduction,
+            "sets": TYPE2_SETS}}

@@ -30,13 +30,22 @@ from typing import Any
 
 from flexarm.output.results import atomic_path
 from flexarm.scenario import Scenario
-from flexarm.tuning.runner import trial_status
 from flexarm.tuning.spec import TuneSpec, scalar_metrics
 
 BEST_FOLDER = "best"
 #: The metrics report.md shows per scenario beside the objective.
 REPORT_METRICS = ("rms_path_error_m", "max_path_error_m", "overshoot_m",
                   "max_abs_torque_Nm", "path_coverage")
+
+
+def trial_status(trial: Any) -> str:
+    """``complete``, ``infeasible``, ``interrupted``, ``running`` or ``waiting``."""
+    state = trial.state.name
+    if state == "COMPLETE":
+        return "complete"
+    if state == "FAIL":
+        return "interrupted" if trial.user_attrs.get("interrupted") else "infeasible"
+    return state.lower()
 
 
 def write_outputs(study: Any, spec: TuneSpec, out: Path) -> list[Path]:
@@ -224,6 +233,22 @@ def _importance(study: Any, spec: TuneSpec, path: Path) -> Path:
     return path
 
 
+def infeasible_reasons(trials: list[Any]) -> list[tuple[str, int]]:
+    """The kinds of reason of the infeasible trials, most frequent first, with their counts.
+
+    One kind per reason with its numbers (times, states) replaced by ``#`` and arrays of
+    them by ``[...]``; the reason is whole otherwise (it names the setting to change).
+    """
+    reasons: dict[str, int] = {}
+    for t in trials:
+        if trial_status(t) == "infeasible":
+            why = re.sub(r"(?<![A-Za-z_])-?\d[\d.]*(e[-+]?\d+)?", "#",
+                         str(t.user_attrs.get("infeasible_reason", "?")))
+            why = re.sub(r"\[[#\s,]*\]", "[...]", why)
+            reasons[why] = reasons.get(why, 0) + 1
+    return sorted(reasons.items(), key=lambda kv: -kv[1])
+
+
 def _fmt(value: Any) -> str:
     if isinstance(value, int | float) and not isinstance(value, bool):
         return f"{value:.4g}"
@@ -289,18 +314,10 @@ def _markdown(spec: TuneSpec, trials: list[Any], best: Any, attrs: Mapping[str, 
                   + ", ".join(f"{k} = {v:.3g}" for k, v in sc.groups().items()) + "."]
     except Exception as exc:  # the report never fails for this section
         lines += ["", f"(no scales: {exc})"]
-    reasons: dict[str, int] = {}
-    for t in trials:
-        if trial_status(t) == "infeasible":
-            # one line per kind of reason: numbers (times, states) replaced by #
-            why = re.sub(r"(?<![A-Za-z_])-?\d[\d.]*(e[-+]?\d+)?", "#",
-                         str(t.user_attrs.get("infeasible_reason", "?")))
-            why = re.sub(r"\[[#\s,]*\]", "[...]", why)
-            reasons[why] = reasons.get(why, 0) + 1
+    reasons = infeasible_reasons(trials)
     if reasons:
         lines += ["", "## Infeasible trials", "", "| trials | reason |", "|---|---|"]
-        lines += [f"| {n} | {why.replace('|', '/')} |"
-                  for why, n in sorted(reasons.items(), key=lambda kv: -kv[1])[:15]]
+        lines += [f"| {n} | {why.replace('|', '/')} |" for why, n in reasons[:15]]
     lines += ["", "Files: `best/*.toml`, `trials.csv`, `history.png`, `importance.png`, "
               "`study.sqlite` (the Optuna study).", ""]
     with atomic_path(path) as tmp:

@@ -34,6 +34,7 @@ from flexarm.scenario import Scenario
 from flexarm.sweep.cluster import Connection, check_main_guard, open_cluster
 from flexarm.sweep.runner import _folder_lock, _lost
 from flexarm.sweep.worker import execute_run, payload
+from flexarm.tuning.report import trial_status, write_outputs
 from flexarm.tuning.spec import TuneSpec
 
 STUDY_FILE = "study.sqlite"
@@ -162,16 +163,6 @@ def _short(value: Any) -> str:
 def _distributions(optuna: Any, spec: TuneSpec) -> dict[str, Any]:
     return {p.path: optuna.distributions.FloatDistribution(p.low, p.high, log=p.log)
             for p in spec.params}
-
-
-def trial_status(trial: Any) -> str:
-    """``complete``, ``infeasible``, ``interrupted``, ``running`` or ``waiting``."""
-    state = trial.state.name
-    if state == "COMPLETE":
-        return "complete"
-    if state == "FAIL":
-        return "interrupted" if trial.user_attrs.get("interrupted") else "infeasible"
-    return state.lower()
 
 
 def finished_trials(study: Any) -> list[Any]:
@@ -323,8 +314,6 @@ def run_tune(
         KeyboardInterrupt: Ctrl-C; finished trials are kept, running ones requeued
             (:class:`~flexarm.errors.Terminated`, a KeyboardInterrupt, for SIGTERM).
     """
-    from flexarm.tuning.report import write_outputs
-
     if trials < 1:
         raise ScenarioError(f"--trials must be >= 1, got {trials}")
     if in_flight is not None and in_flight < 1:

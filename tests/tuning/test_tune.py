@@ -273,3 +273,34 @@ def test_ctrl_c_and_kill_9_then_resume_keep_every_finished_trial_once(tmp_path):
     with (out / "trials.csv").open(encoding="utf-8") as handle:
         rows = [r for r in csv.DictReader(handle) if r["status"] in ("complete", "infeasible")]
     assert len(rows) == target
+
+
+def test_infeasible_reasons_are_whole_and_grouped_by_kind():
+    from types import SimpleNamespace
+
+    from flexarm.tuning.report import infeasible_reasons
+
+    def failed(reason):
+        return SimpleNamespace(state=SimpleNamespace(name="FAIL"),
+                               user_attrs={"infeasible_reason": reason})
+
+    long = ("nominal: EvaluationBudgetError: the run needed more than 20000 right-hand-side "
+            "evaluations (simulation.max_evaluations) at t = {} s of 60 s, state [1.0, 2.0]; "
+            "raise the budget or shorten the run")
+    kinds = infeasible_reasons([failed(long.format(3.25)), failed(long.format(12.5)),
+                                failed("soft: peak torque 80 N·m > --torque-limit 50 N·m")])
+    assert kinds[0] == (long.replace("20000", "#").replace("60", "#").format("#")
+                        .replace("[1.0, 2.0]", "[...]"), 2)
+    assert kinds[0][0].endswith("raise the budget or shorten the run")  # not cut
+    assert kinds[1] == ("soft: peak torque # N·m > --torque-limit # N·m", 1)
+
+
+def test_the_progress_bar_ends_on_the_final_counts(tmp_path, capfd, monkeypatch):
+    monkeypatch.setenv("TQDM_MININTERVAL", "0")  # tqdm draws at every update
+    tune(["nominal"], PARAMS, out=tmp_path / "t", trials=2, duration=1.0, workers=1,
+         torque_limit=1e-9)  # every trial infeasible: the count must reach 2 on the last line
+    err = capfd.readouterr().err
+    bars = [line for line in err.replace("\r", "\n").splitlines()
+            if line.startswith("tune: ") and ("trial/s" in line or "s/trial" in line)]
+    full = [line for line in bars if "2/2" in line]  # every line drawn at 100 %
+    assert full and all("infeasible 2," in line for line in full), bars
