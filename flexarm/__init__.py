@@ -28,18 +28,48 @@ from flexarm.ik import check_reachable
 from flexarm.joints import JointModel, LinearJoints, NonlinearJoints
 from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
-from flexarm.simulate import SimulationResult, simulate
+from flexarm.result import SimulationResult
+from flexarm.simulate import simulate
 from flexarm.trajectory import Circle, Plane, Polyline, Trajectory, square
 
 if TYPE_CHECKING:
     from flexarm.batch import Outcome, Run, simulate_many
+    from flexarm.output.figures import plot
+    from flexarm.output.notebook import show, to_pandas
     from flexarm.tuning import tune
 
 #: Names imported on first use (PEP 562): the batch integrator and the tuner are whole
-#: subsystems (the tuner brings the sweep's Dask worker), which a single run, and every
-#: command but ``sweep`` and ``tune``, need not import.
+#: subsystems (the tuner brings the sweep's Dask worker), and the outputs bring
+#: matplotlib and meshcat, which a single run, and every command but the one that uses
+#: them, need not import. ``plot``, ``show`` and ``to_pandas`` take a result.
 _LAZY = {"Outcome": "flexarm.batch", "Run": "flexarm.batch", "simulate_many": "flexarm.batch",
-         "tune": "flexarm.tuning"}
+         "tune": "flexarm.tuning", "plot": "flexarm.output.figures",
+         "show": "flexarm.output.notebook", "to_pandas": "flexarm.output.notebook"}
+
+
+def _notebook_display() -> None:
+    """In IPython, a result displays as its summary table and animation.
+
+    Registered with IPython's HTML formatter by the class's name, so that nothing is
+    imported until a result is displayed (:func:`flexarm.output.notebook.result_html`).
+    """
+    import sys
+
+    ipython = sys.modules.get("IPython")
+    shell = ipython.get_ipython() if ipython is not None else None
+    if shell is None:
+        return
+
+    def html(result: Any) -> str:
+        import importlib
+
+        return str(importlib.import_module("flexarm.output.notebook").result_html(result))
+
+    shell.display_formatter.formatters["text/html"].for_type_by_name(
+        "flexarm.result", "SimulationResult", html)
+
+
+_notebook_display()
 
 
 def __getattr__(name: str) -> Any:
@@ -81,9 +111,12 @@ __all__ = [
     "check_reachable",
     "load_arm",
     "load_example_arm",
+    "plot",
     "shipped_urdf",
+    "show",
     "simulate",
     "simulate_many",
     "square",
+    "to_pandas",
     "tune",
 ]

@@ -66,6 +66,7 @@ from flexarm.errors import EvaluationBudgetError, FlexarmError, SimulationError
 from flexarm.ik import SINGULARITY_MARGIN, check_reachable
 from flexarm.plant import FlexibleJointArm, link_motor_accelerations
 from flexarm.reference import ReferenceModel
+from flexarm.result import SimulationResult
 from flexarm.simulate import (
     _BLOW_UP,
     _WINDOW,
@@ -73,7 +74,6 @@ from flexarm.simulate import (
     DEFAULT_MIN_STEP,
     DEFAULT_RTOL,
     DEFAULT_SAMPLE_RATE,
-    SimulationResult,
     _failure,
     _Hold,
     _prepare,
@@ -260,11 +260,18 @@ def _progress_bar(total: int) -> Any:
 
 
 def _alone(run: Run, method: str, reason: str) -> Outcome:
-    """The run through :func:`~flexarm.simulate.simulate` with ``method`` (scipy)."""
+    """The run through :func:`~flexarm.simulate.simulate` with ``method`` (scipy).
+
+    Its result names the method as that run alone would (``"controller"`` or ``"run"``),
+    unless the batch switched it (``reason`` then says why).
+    """
     try:
-        return Outcome(run.simulate(method=method), None, method, False, reason)
+        result = run.simulate(method=method)
     except FlexarmError as exc:
         return Outcome(None, exc, method, False, reason)
+    if reason != "method":
+        result = dataclasses.replace(result, method_reason=reason)
+    return Outcome(result, None, method, False, reason)
 
 
 def _group_key(p: _Prepared) -> tuple[Any, ...]:
@@ -736,7 +743,7 @@ def _result(p: _Prepared, X: np.ndarray, evaluations: int, clock: float,
     result = _sample(loop, p.samples.copy(), X, samplers[arm])
     return dataclasses.replace(
         result, wall_time_s=time.perf_counter() - clock, rhs_evaluations=evaluations,
-        method="RK45", plant=loop.plant,
+        method="RK45", method_reason="batch", plant=loop.plant,
         trajectory=None if isinstance(loop.desired, _Hold) else loop.desired)
 
 

@@ -47,21 +47,73 @@ time saturated
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
 
-from flexarm.simulate import SimulationResult, separated
-from flexarm.trajectory import Polyline, Trajectory
+from flexarm.trajectory import Polyline, Trajectory, separated
 
 SETTLE_FRACTION = 1e-3  # of the path's extent: the settling band
 COVERAGE_FRACTION = 1e-2  # of the path's extent: "came near" a point of the path
 COVERAGE_POINTS = 200
 
 
+class SampledRun(Protocol):
+    """What :func:`evaluate` reads of a run: a :class:`flexarm.result.SimulationResult`."""
+
+    @property
+    def t(self) -> np.ndarray:
+        """Sample times [s], (N,)."""
+
+    @property
+    def y_ref(self) -> np.ndarray:
+        """Reference-model output [m, m/s], (N, 2m)."""
+
+    @property
+    def p_d(self) -> np.ndarray:
+        """Desired position [m], (N, m)."""
+
+    @property
+    def tau(self) -> np.ndarray:
+        """Motor torques [N·m], (N, n)."""
+
+    @property
+    def logs(self) -> Mapping[str, np.ndarray]:
+        """The controller's logs by name."""
+
+    @property
+    def perturbations(self) -> Mapping[str, np.ndarray]:
+        """The perturbation series by name."""
+
+    @property
+    def wall_time_s(self) -> float:
+        """Wall-clock time of the run [s]."""
+
+    @property
+    def rhs_evaluations(self) -> int:
+        """Right-hand-side evaluations."""
+
+    @property
+    def method(self) -> str:
+        """The integration method that ran."""
+
+    @property
+    def method_reason(self) -> str:
+        """Why that method."""
+
+    @property
+    def position(self) -> np.ndarray:
+        """End-effector position [m], (N, m)."""
+
+
 @dataclass(frozen=True)
-class Metrics:
+class Metrics(Mapping[str, Any]):
     """Scalar summary of one run (all lengths in m, torques in N·m, times in s).
+
+    A read-only mapping of the names of ``metrics.json`` (:meth:`to_dict`):
+    ``metrics["overshoot_m"]`` is ``metrics.overshoot_m``.
 
     Attributes:
         overshoot_m: largest corner overshoot (None for paths without corners).
@@ -83,6 +135,9 @@ class Metrics:
         gain_activity: total variation per second of every logged gain family
             (``Kp_activity``, ``Kd_activity``).
         time_saturated_s: time a torque limit acts (None without limits).
+        integration_method, integration_reason: the method that integrated the run and
+            why (:attr:`flexarm.result.SimulationResult.method_reason`), so that a number
+            can be traced to how it was computed.
     """
 
     overshoot_m: float | None
@@ -111,16 +166,27 @@ class Metrics:
     gain_extremes: dict[str, float]
     gain_activity: dict[str, float] = field(default_factory=dict)
     time_saturated_s: float | None = None
+    integration_method: str = ""
+    integration_reason: str = ""
 
-    def to_dict(self) -> dict[str, object]:
+    def to_dict(self) -> dict[str, Any]:
         """A flat, JSON-ready dict; the gain extremes and activities become top-level keys."""
         out = asdict(self)
         out.update(out.pop("gain_extremes"))
         out.update(out.pop("gain_activity"))
         return out
 
+    def __getitem__(self, key: str) -> Any:
+        return self.to_dict()[key]
 
-def evaluate(result: SimulationResult, trajectory: Trajectory) -> Metrics:
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.to_dict())
+
+    def __len__(self) -> int:
+        return len(self.to_dict())
+
+
+def evaluate(result: SampledRun, trajectory: Trajectory) -> Metrics:
     """Metrics of a run against the trajectory it tracked."""
     p = result.position
     m = p.shape[1]
@@ -169,6 +235,8 @@ def evaluate(result: SimulationResult, trajectory: Trajectory) -> Metrics:
         gain_extremes=_gain_extremes(result),
         gain_activity=_gain_activity(result),
         time_saturated_s=_time_saturated(result),
+        integration_method=result.method,
+        integration_reason=result.method_reason,
     )
 
 
@@ -246,7 +314,7 @@ def _settling(t: np.ndarray, distance: np.ndarray, band: float) -> float | None:
     return float(t[outside[-1] + 1] - t[0])
 
 
-def _gain_extremes(result: SimulationResult) -> dict[str, float]:
+def _gain_extremes(result: SampledRun) -> dict[str, float]:
     """``<G>_min`` and ``<G>_max`` over all logged gains ``<G><i>`` (Kp1, Kp2 -> Kp_min ...)."""
     out: dict[str, float] = {}
     for prefix in ("Kp", "Kd"):
@@ -258,7 +326,7 @@ def _gain_extremes(result: SimulationResult) -> dict[str, float]:
     return out
 
 
-def _gain_activity(result: SimulationResult) -> dict[str, float]:
+def _gain_activity(result: SampledRun) -> dict[str, float]:
     """``<G>_activity``: mean over the gains ``<G><i>`` of Σ|ΔG| / T (module docstring)."""
     span = float(result.t[-1] - result.t[0]) if result.t.size > 1 else 0.0
     out: dict[str, float] = {}
@@ -270,7 +338,7 @@ def _gain_activity(result: SimulationResult) -> dict[str, float]:
     return out
 
 
-def _time_saturated(result: SimulationResult) -> float | None:
+def _time_saturated(result: SampledRun) -> float | None:
     """Time a torque limit acts [s]: the saturated samples times the sample spacing."""
     flags = result.perturbations.get("saturated")
     if flags is None or result.t.size < 2:

@@ -10,8 +10,9 @@ selectable by name without editing flexarm::
     [project.entry-points."flexarm.controllers"]
     computed_torque = "my_package.controllers:ComputedTorque"
 
-The entry point's value is the class; its ``name`` class attribute is the name it is
-selected by. Entry points are read once, on the first lookup.
+The entry point's value is the class; its name is the class's own ``name`` attribute,
+which the entry point's name must repeat (a plugin that disagrees is refused, naming
+both). Entry points are read once, on the first lookup.
 """
 
 from __future__ import annotations
@@ -45,10 +46,17 @@ class Registry(Generic[T]):
         self._plugins_loaded = False
 
     def register(self, cls: T) -> T:
-        """Class decorator: add ``cls`` under its ``name``; a second name clash is an error."""
-        name = getattr(cls, "name", None)
+        """Class decorator: add ``cls`` under its own ``name``; a name clash is an error.
+
+        The name must be set in the class's own body: one inherited from a base (the
+        base's, or ``Controller``'s placeholder) would register the class under the
+        base's name, silently.
+        """
+        name = cls.__dict__.get("name")
         if not isinstance(name, str) or not name:
-            raise self.error(f"{self.what} {cls.__qualname__} has no name to register under")
+            raise self.error(
+                f"{self.what} {_where(cls)} has no name of its own to register under: set "
+                f"name = \"...\" in its class body (as a ClassVar[str])")
         known = self._classes.get(name)
         if known is not None and known is not cls:
             raise self.error(
@@ -70,6 +78,12 @@ class Registry(Generic[T]):
             if not isinstance(cls, type):
                 raise self.error(f"the {self.what} plugin {point.name!r} ({point.value}) is "
                                  f"not a class")
+            own = cls.__dict__.get("name")
+            if own != point.name:
+                raise self.error(
+                    f"the {self.what} plugin {point.name!r} ({point.value}) is named "
+                    f"{own!r} in its class: the entry point's name and the class's name "
+                    f"select it, so they must be the same")
             self.register(cast(T, cls))
 
     def names(self) -> tuple[str, ...]:

@@ -19,10 +19,10 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -39,11 +39,8 @@ from flexarm.errors import EvaluationBudgetError, SimulationError, SimulationSet
 from flexarm.ik import ELBOWS, SINGULARITY_MARGIN, check_reachable, default_seed, solve_ik
 from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
-from flexarm.trajectory import Trajectory
-
-if TYPE_CHECKING:
-    from flexarm.metrics import Metrics
-    from flexarm.output.notebook import InlineHTML
+from flexarm.result import SimulationResult
+from flexarm.trajectory import Trajectory, separated
 
 #: Tolerances chosen by measurement (docs/simulation.md): on the nominal fuzzy run they
 #: keep the end-effector path within 1 mm of a rtol 1e-10 run. The method is the
@@ -70,122 +67,6 @@ _RTOL_FLOOR = 100 * np.finfo(float).eps  # scipy raises a smaller rtol to this, 
 METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 _BLOW_UP = 1e6  # any state entry beyond this magnitude (rad, rad/s, m, m/s) is divergence
 _BLOW_UP_SQUARED = _BLOW_UP**2
-_MIN_PIECE_ULPS = 16  # times closer than this are one instant (see separated)
-
-
-@dataclass(frozen=True)
-class SimulationResult:
-    """A simulated run, sampled at fixed times.
-
-    Attributes:
-        t: sample times [s], (N,).
-        q, dq: link positions [rad] and velocities [rad/s], (N, n).
-        qm, dqm: motor positions [rad] and velocities [rad/s], (N, n).
-        tau: motor torques [N·m], (N, n).
-        y: end-effector output y_p = [p, ṗ] of Eq. (5) [m, m/s], (N, 2m).
-        y_ref: reference-model output y_m [m, m/s], (N, 2m).
-        p_d, v_d: desired position [m] and velocity [m/s], (N, m).
-        z: controller internal state, (N, state_size).
-        logs: the controller's logged quantities by name, each (N,).
-        task_names: names of the task coordinates, e.g. ("x", "y").
-        controller: the controller's name.
-        wall_time_s: wall-clock time of the simulation (integration and sampling) [s].
-        rhs_evaluations: number of right-hand-side evaluations.
-        method: the integration method that ran (a :func:`scipy.integrate.solve_ivp`
-            method, or ``"RK45"`` of the batch integrator, :mod:`flexarm.batch`).
-        plant: the plant that was simulated (its arm draws :meth:`show`), or None.
-        trajectory: the desired path (:meth:`metrics` measures against it), or None.
-
-    In a notebook a result displays its summary and its animation inline
-    (:meth:`_repr_html_`); :meth:`show`, :meth:`plot` and :meth:`to_pandas` give the
-    animation, the tracking figure and the time series on their own
-    (:mod:`flexarm.output.notebook`).
-        perturbations: with noise, disturbances or actuator limits
-            (:mod:`flexarm.disturbances`), named series (N,): ``tau_cmd1..`` the
-            commanded torques (``tau`` is the applied one), ``saturated`` (with limits: 1 where
-            a limit acts), ``noise_q1..``, ``noise_dq1..``, ``noise_qm1..``, ``noise_dqm1..`` the
-            measurement noise; empty otherwise. Every other field is the true state.
-    """
-
-    t: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray
-    qm: np.ndarray
-    dqm: np.ndarray
-    tau: np.ndarray
-    y: np.ndarray
-    y_ref: np.ndarray
-    p_d: np.ndarray
-    v_d: np.ndarray
-    z: np.ndarray
-    logs: Mapping[str, np.ndarray]
-    task_names: tuple[str, ...]
-    controller: str
-    wall_time_s: float
-    rhs_evaluations: int
-    method: str = "RK45"
-    plant: FlexibleJointArm | None = field(default=None, repr=False, compare=False)
-    trajectory: Trajectory | None = field(default=None, repr=False, compare=False)
-    perturbations: Mapping[str, np.ndarray] = field(
-        default_factory=lambda: MappingProxyType({}))
-
-    @property
-    def position(self) -> np.ndarray:
-        """End-effector position [m], (N, m)."""
-        return self.y[:, : len(self.task_names)]
-
-    def metrics(self) -> Metrics:
-        """Overshoot per corner, path errors, extremes (:func:`flexarm.metrics.evaluate`).
-
-        Raises:
-            SimulationError: the result does not know its trajectory (``trajectory``).
-        """
-        from flexarm.metrics import evaluate
-
-        if self.trajectory is None:
-            raise SimulationError("this result has no trajectory to measure against; "
-                                  "use flexarm.metrics.evaluate(result, trajectory)")
-        return evaluate(self, self.trajectory)
-
-    def __repr__(self) -> str:
-        """Duration, samples, controller and headline metrics on one line."""
-        from flexarm.output.notebook import result_repr
-
-        return result_repr(self)
-
-    def _repr_html_(self) -> str:
-        """The summary table and the inline animation (Jupyter's rich display)."""
-        from flexarm.output.notebook import result_html
-
-        return result_html(self)
-
-    def show(self, fps: float = 15.0, speed: float = 1.0, height: int = 480) -> InlineHTML:
-        """The run's self-contained animation, for inline display in a notebook.
-
-        The page is the one ``flexarm animate`` writes (meshcat, offline), in an
-        ``<iframe srcdoc>``. See :func:`flexarm.output.notebook.show`.
-        """
-        from flexarm.output.notebook import show
-
-        return show(self, fps=fps, speed=speed, height=height)
-
-    def plot(self, title: str | None = None) -> Any:
-        """The tracking figure of ``flexarm simulate`` (path, gains, torques), a ``Figure``."""
-        from flexarm.output.figures import tracking_figure
-
-        return tracking_figure(self, title or f"{self.controller} controller")
-
-    def to_pandas(self) -> Any:
-        """The time series as a ``pandas.DataFrame`` indexed by ``t`` [s].
-
-        The columns of ``timeseries.csv`` (:func:`flexarm.output.results.timeseries_columns`).
-
-        Raises:
-            ExportError: pandas is not installed (``pip install pandas``).
-        """
-        from flexarm.output.notebook import to_pandas
-
-        return to_pandas(self)
 
 
 def simulate(
@@ -277,6 +158,7 @@ def simulate(
                         progress=progress, max_evaluations=max_evaluations)
     closed_loop, x0, samples, cuts = (prepared.loop, prepared.x0, prepared.samples,
                                       prepared.cuts)
+    reason = "controller" if method is None else "run"
     method, duration = prepared.method, prepared.duration
     # here, not at the top: scipy.integrate costs 0.3 s to import (scipy.special and
     # scipy.optimize come with it), which every command that does not integrate would pay
@@ -307,6 +189,7 @@ def simulate(
             progress("integrating", b, duration)
     result = _sample(closed_loop, np.concatenate(pieces_t), np.concatenate(pieces_x))
     return replace(result, wall_time_s=time.perf_counter() - start, method=method,
+                   method_reason=reason,
                    plant=plant, trajectory=trajectory)
 
 
@@ -425,16 +308,6 @@ def _prepare(
     switches = desired.breakpoints + (perturbations.breakpoints if perturbations else ())
     cuts, inputs = _pieces(switches, duration)
     return _Prepared(closed_loop, x0, samples, cuts, inputs, method, duration, rtol, atol)
-
-
-def separated(a: float, b: float, duration: float) -> bool:
-    """Whether times a <= b [s] of a run of ``duration`` s are two instants.
-
-    They are when b comes more than 16 ulps of the duration (the coarsest spacing of the
-    run's times) after a. Closer, no piece is integrated between them (:func:`_pieces`),
-    and a corner that close to the run's end is not reached (:mod:`flexarm.metrics`).
-    """
-    return bool(b - a > _MIN_PIECE_ULPS * np.spacing(duration))
 
 
 def _pieces(switches: tuple[float, ...], duration: float

@@ -34,6 +34,20 @@ LIMIT = 1e9
 #: beyond any arm; it keeps the fastest path within the size limits (a circle of radius
 #: LIMIT) at 6.3e12 m/s, finite with room for the products of the reference model.
 MIN_DURATION = 1e-3
+#: Times of a run closer than this many ulps of its duration are one instant
+#: (:func:`separated`).
+MIN_PIECE_ULPS = 16
+
+
+def separated(a: float, b: float, duration: float) -> bool:
+    """Whether times a <= b [s] of a run of ``duration`` s are two instants.
+
+    They are when b comes more than 16 ulps of the duration (the coarsest spacing of the
+    run's times) after a. Closer, the simulator integrates no piece between them (a
+    switch of the path, such as a corner, merges into its neighbour) and the metrics do
+    not count a corner that close to the run's end as reached (:mod:`flexarm.metrics`).
+    """
+    return bool(b - a > MIN_PIECE_ULPS * np.spacing(duration))
 
 
 def _bounded(value: float | np.ndarray, what: str, unit: str) -> None:

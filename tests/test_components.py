@@ -17,8 +17,9 @@ from flexarm import FuzzyAdaptiveController, PDController, simulate, square
 from flexarm.controllers import CONTROLLERS, Controller, Observation
 from flexarm.errors import ControllerError, ScenarioError
 from flexarm.joints import JOINT_MODELS
+from flexarm.keys import KEYS_BEGIN, KEYS_END, keys_markdown
 from flexarm.parameters import flat_parameters, parameters
-from flexarm.scenario import KEYS_BEGIN, KEYS_END, Scenario, keys_markdown, numeric_keys
+from flexarm.scenario import Scenario, numeric_keys
 
 ROOT = Path(__file__).resolve().parents[1]
 PLUGIN = Path(__file__).parent / "plugin_demo"
@@ -205,3 +206,53 @@ def test_declared_parameters_are_made_once_per_class_and_handed_out_anew():
     first.pop("kp")
     assert "kp" in parameters(PDController)
     assert parameters(int) == {}
+
+
+def test_a_component_without_its_own_name_is_refused():
+    """A subclass that forgets ``name`` would register under its base's (or the
+    placeholder "controller"), silently; the registry refuses it and says what to set."""
+    from flexarm.controllers import PDController
+    from flexarm.controllers.base import CONTROLLERS
+    from flexarm.errors import ControllerError
+
+    class MyPD(PDController):
+        pass
+
+    with pytest.raises(ControllerError, match=r"MyPD has no name of its own to register under: "
+                                              r"set name = \"...\" in its class body"):
+        CONTROLLERS.register(MyPD)
+    assert "pd" in CONTROLLERS.names() and CONTROLLERS.get("pd") is PDController
+
+
+def test_a_plugin_whose_entry_point_and_class_names_differ_is_refused(tmp_path):
+    env = _plugin_env(tmp_path)
+    (tmp_path / "site" / "flexarm_demo_plugin-0.1.dist-info" / "entry_points.txt").write_text(
+        "[flexarm.controllers]\nmy_pd = flexarm_demo_plugin:TaskPD\n", encoding="utf-8")
+    run = _flexarm(["keys"], env)
+    assert run.returncode == 2, run.stderr
+    assert run.stderr.strip() == (
+        "error: the controller plugin 'my_pd' (flexarm_demo_plugin:TaskPD) is named 'task_pd' "
+        "in its class: the entry point's name and the class's name select it, so they must "
+        "be the same")
+
+
+def test_keys_escape_a_bar_in_a_meaning(monkeypatch):
+    """A "|" in a parameter's meaning would split its cell of the generated table."""
+    from typing import ClassVar
+
+    from flexarm.controllers.base import CONTROLLERS
+    from flexarm.parameters import parameter
+
+    @dataclass(frozen=True)
+    class Pipe(Controller):
+        name: ClassVar[str] = "pipe"
+        kv: float = parameter(1.0, "N·m·s/rad", "K_v, either 1 | 2", bound="positive")
+
+        def torque(self, obs, z):
+            return np.zeros(obs.q.size)
+
+    monkeypatch.setitem(CONTROLLERS._classes, "pipe", Pipe)
+    table = keys_markdown().split('**controller.kind = "pipe"**')[1].split("\n\n")[1]
+    row = table.splitlines()[2]
+    assert row == r"| `controller.kv` | 1 | N·m·s/rad | > 0 | K_v, either 1 \| 2 |"
+    assert len(row.replace(r"\|", "").split("|")) == 7  # five cells

@@ -22,7 +22,11 @@ from loopback import child_pids, dask_command, loopback, subprocess_env  # noqa:
 from flexarm.arm import shipped_urdf  # noqa: E402
 from flexarm.cli import main  # noqa: E402
 from flexarm.errors import ExportError, ScenarioError  # noqa: E402
-from flexarm.reproduction.note import NOTE_FUZZY_OVERSHOOT, is_note_arm  # noqa: E402
+from flexarm.reproduction.note import (  # noqa: E402
+    NOTE_FUZZY_OVERSHOOT,
+    is_note_arm,
+    note_overlay,
+)
 from flexarm.scenario import Scenario, load_scenario  # noqa: E402
 from flexarm.sweep import (  # noqa: E402
     ClusterError,
@@ -384,7 +388,7 @@ def test_sweep_report_draws_the_notes_numbers_only_on_its_arm(tmp_path, monkeypa
         return figures[-1]
 
     monkeypatch.setattr(report, "sweep_figure", kept)
-    write_report(tmp_path, metrics=("overshoot_m",))
+    write_report(tmp_path, metrics=("overshoot_m",), overlay=note_overlay)
     monkeypatch.undo()
     (ax,) = figures[0].axes
     labels = [line.get_label() for line in ax.get_lines()]
@@ -393,6 +397,11 @@ def test_sweep_report_draws_the_notes_numbers_only_on_its_arm(tmp_path, monkeypa
     assert any("note: nominal, k = 500" in t for t in texts) == drawn
     assert (ax.get_xlim()[1] >= 500.0) == drawn
     assert (ax.get_ylim()[0] <= NOTE_FUZZY_OVERSHOOT[500.0]) == drawn
+    # the generic report knows nothing of the note: without the overlay, no note mark
+    with ResultStore(tmp_path, create=False) as store:
+        (plain,) = report.sweep_figure("overshoot_m", store.definition(), store.records()).axes
+    assert not plain.texts and "note: fuzzy (Figs. 7, 10)" not in [
+        line.get_label() for line in plain.get_lines()]
 
 
 # --- on a local cluster ---------------------------------------------------------------------

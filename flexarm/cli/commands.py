@@ -50,7 +50,7 @@ from flexarm.scenario import Scenario, builtin_names, load_scenario
 
 if TYPE_CHECKING:
     from flexarm.arm import Arm
-    from flexarm.simulate import SimulationResult
+    from flexarm.result import SimulationResult
 
 _RUNTIME_ERRORS = (SimulationError, ClusterError)
 #: Exit codes of a command stopped by a signal: 128 + the signal's number, as a shell
@@ -115,7 +115,11 @@ def console() -> NoReturn:
 
 def _command(argv: Sequence[str] | None) -> tuple[int, argparse.Namespace | None]:
     """Run the command of ``argv``: its exit code, and its arguments (None if unparsed)."""
-    parser = _parser()
+    try:
+        parser = _parser()  # its choices read the registries, plugins included
+    except FlexarmError as exc:  # a plugin that cannot be registered
+        print(f"error: {exc}", file=sys.stderr)
+        return 2, None
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or a usage error (2), already printed
@@ -248,7 +252,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _keys(args: argparse.Namespace) -> None:
-    from flexarm.scenario import keys_markdown, update_keys_doc
+    from flexarm.keys import keys_markdown, update_keys_doc
 
     if args.update is None:
         print(keys_markdown(), end="")

@@ -176,7 +176,9 @@ def _sweep(args: argparse.Namespace) -> None:
 
 
 def _report(args: argparse.Namespace) -> None:
+    from flexarm.reproduction.note import note_overlay
     from flexarm.sweep.report import DEFAULT_METRICS, write_report
 
-    files = write_report(args.folder, args.out, tuple(args.metrics or DEFAULT_METRICS))
+    files = write_report(args.folder, args.out, tuple(args.metrics or DEFAULT_METRICS),
+                         overlay=note_overlay)
     print(f"sweep report: {', '.join(p.name for p in files)} -> {files[0].parent}")

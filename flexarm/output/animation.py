@@ -52,7 +52,7 @@ import pinocchio as pin
 from flexarm.arm import Arm
 from flexarm.errors import ExportError, missing_dependency
 from flexarm.output.results import atomic_path
-from flexarm.simulate import SimulationResult
+from flexarm.result import SimulationResult
 
 #: Target of the automatic deflection scale: the 95th percentile of |q_m − q| is drawn
 #: at about this angle [rad] (≈ 14°), on a 1-2-5 scale of whole factors >= 1.

@@ -44,7 +44,7 @@ from typing import NoReturn
 import numpy as np
 
 from flexarm.errors import ExportError
-from flexarm.simulate import SimulationResult
+from flexarm.result import SimulationResult
 
 #: What the second process prints last: the figure is written, or why it is not.
 _DONE = "done"

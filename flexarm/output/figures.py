@@ -21,7 +21,7 @@ import numpy as np
 
 from flexarm.errors import ExportError, missing_dependency
 from flexarm.output.results import atomic_path
-from flexarm.simulate import SimulationResult
+from flexarm.result import SimulationResult
 
 _DPI = 110
 
@@ -32,7 +32,7 @@ def new_figure(
     """A pyplot-free :class:`matplotlib.figure.Figure` that a notebook displays as a PNG.
 
     Jupyter shows a ``Figure`` inline only once pyplot has set up its inline backend; this
-    one also has ``_repr_png_``, so a figure returned by ``result.plot()`` shows without
+    one also has ``_repr_png_``, so a figure returned by ``flexarm.plot(result)`` shows without
     pyplot, and a notebook that did import pyplot shows it once, as usual.
 
     Args:
@@ -120,6 +120,14 @@ def plot_tracking(result: SimulationResult, path: Path, title: str) -> None:
 #: holds the panels near where constrained layout puts them, nothing clipped or crossing.
 TRACKING_MARGINS_IN = MappingProxyType(
     {"left": 0.72, "right": 0.12, "bottom": 0.5, "top": 0.58, "gap": 0.9})
+
+
+def plot(result: SimulationResult, title: str | None = None) -> Any:
+    """The tracking figure of ``flexarm simulate`` (path, gains, torques), a ``Figure``.
+
+    Also ``flexarm.plot(result)``; the title defaults to the controller's name.
+    """
+    return tracking_figure(result, title or f"{result.controller} controller")
 
 
 def tracking_figure(result: SimulationResult, title: str) -> Any:

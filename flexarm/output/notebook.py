@@ -1,9 +1,10 @@
 """Results in a notebook: concise summaries, inline animations, figures and tables.
 
-A :class:`~flexarm.simulate.SimulationResult` evaluated in a Jupyter cell shows a table of
-its headline numbers and its animation (:func:`result_html`); ``repr(result)`` is one line
-(:func:`result_repr`), where the dataclass's own would print every array (73 000
-characters for the note's run).
+A :class:`~flexarm.result.SimulationResult` evaluated in a Jupyter cell shows a table of
+its headline numbers (:meth:`~flexarm.result.SimulationResult.summary`) and its animation
+(:func:`result_html`, registered with IPython's HTML formatter when ``flexarm`` is imported
+in IPython: the result is data and does not import its display). :func:`show`, and
+:func:`to_pandas` beside it, are also ``flexarm.show`` and ``flexarm.to_pandas``.
 
 **The inline animation** is the page ``flexarm animate`` writes
 (:func:`flexarm.output.animation.html_page`: meshcat's viewer script inlined, the scene
@@ -27,7 +28,7 @@ import numpy as np
 from flexarm.errors import ExportError, FlexarmError
 
 if TYPE_CHECKING:
-    from flexarm.simulate import SimulationResult
+    from flexarm.result import SimulationResult
 
 #: Frames per second of playback of an inline animation (``flexarm animate`` writes 30:
 #: half keeps a notebook with several animations light, and still plays smoothly).
@@ -120,52 +121,6 @@ def _title(result: SimulationResult) -> str:
     return f"{result.controller} controller{arm}"
 
 
-def summary(result: SimulationResult) -> list[tuple[str, str]]:
-    """The headline numbers of a run as (label, text) rows, for the repr and the table.
-
-    Duration and samples, controller, arm and joint model (when known), the overshoot and
-    path errors (when the trajectory is known, :func:`flexarm.metrics.evaluate`), the
-    time-synchronised tracking error ‖p − p_d‖, the largest torque, the gains' range and
-    the cost of the run.
-    """
-    t = result.t
-    rows = [("controller", result.controller)]
-    span = float(t[-1] - t[0]) if t.size else 0.0
-    rate = f" at {(t.size - 1) / span:g} Hz" if t.size > 1 and span > 0 else ""
-    rows.append(("duration", f"{span:g} s, {t.size} samples{rate}"))
-    if result.plant is not None:
-        arm = result.plant.arm
-        rows.append(("arm", f"{arm.model.name}, {arm.nq} joints, task "
-                            f"({', '.join(arm.task.names)})"))
-        rows.append(("joints", type(result.plant.joints).__name__))
-    if result.trajectory is not None and t.size:
-        m = result.metrics()
-        if m.overshoot_m is not None:
-            corners = ", ".join(f"{o:.3f}" for o in m.overshoot_per_corner_m)
-            rows.append(("overshoot", f"{m.overshoot_m:.4f} m (per corner: {corners} m)"))
-        rows.append(("path error", f"RMS {m.rms_path_error_m:.4f} m, "
-                                   f"max {m.max_path_error_m:.4f} m"))
-    if t.size:
-        error = np.linalg.norm(result.position - result.p_d, axis=1)
-        rows.append(("tracking error ‖p − p_d‖", f"RMS {np.sqrt(np.mean(error**2)):.4f} m, "
-                                                 f"max {error.max():.4f} m"))
-        rows.append(("max |τ|", f"{np.max(np.abs(result.tau)):.4g} N·m"))
-        for prefix, unit in (("Kp", "N/m"), ("Kd", "N·s/m")):
-            series = [v for k, v in result.logs.items()
-                      if k.startswith(prefix) and k[2:].isdigit()]
-            if series:
-                both = np.concatenate(series)
-                rows.append((prefix, f"{both.min():.4g} to {both.max():.4g} {unit}"))
-    rows.append(("cost", f"{result.rhs_evaluations} evaluations in "
-                         f"{result.wall_time_s:.2f} s"))
-    return rows
-
-
-def result_repr(result: SimulationResult) -> str:
-    """One line: ``SimulationResult(controller=..., duration=..., overshoot=..., ...)``."""
-    return "SimulationResult(" + "; ".join(f"{k}: {v}" for k, v in summary(result)) + ")"
-
-
 def result_html(result: SimulationResult, fps: float = INLINE_FPS,
                 height: int = INLINE_HEIGHT) -> str:
     """The summary as an HTML table, then the inline animation (when the arm is known).
@@ -175,7 +130,7 @@ def result_html(result: SimulationResult, fps: float = INLINE_FPS,
     """
     cells = "".join(f"<tr><th style='text-align: left'>{html.escape(k)}</th>"
                     f"<td style='text-align: left'>{html.escape(v)}</td></tr>"
-                    for k, v in summary(result))
+                    for k, v in result.summary())
     table = f"<table class='flexarm-result'><caption>SimulationResult</caption>{cells}</table>"
     try:
         animation = show(result, fps=fps, height=height).html

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from flexarm.errors import ExportError
-from flexarm.simulate import SimulationResult
+from flexarm.result import SimulationResult
 
 
 @contextlib.contextmanager

@@ -30,8 +30,8 @@ import numpy as np
 
 from flexarm.errors import FlexarmError
 from flexarm.metrics import Metrics
+from flexarm.result import SimulationResult
 from flexarm.scenario import Scenario, load_scenario
-from flexarm.simulate import SimulationResult
 
 Progress = Callable[[Sequence[Any], str], Iterable[Any]]
 

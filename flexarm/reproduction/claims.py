@@ -16,7 +16,7 @@ import numpy as np
 
 from flexarm.metrics import Metrics
 from flexarm.reproduction.note import NOTE_FUZZY_OVERSHOOT
-from flexarm.simulate import SimulationResult
+from flexarm.result import SimulationResult
 
 Runs = Mapping[tuple[str, str], tuple[SimulationResult, Metrics]]
 RELATIVE_TOLERANCE = 0.20

@@ -3,9 +3,10 @@
 The note tests robustness on one arm, the two-link space arm of
 ``urdf/two_link_planar.urdf`` (README.md, "The note, made precise", "Arm"), at two joint
 stiffnesses, and prints the fuzzy controller's overshoot at both (Figs. 7 and 10). Those
-numbers mean something only for that arm: ``flexarm sweep-report`` draws them
-(:func:`note_marks`) only when :func:`is_note_arm` says the sweep ran on it, and
-:mod:`.claims` checks our runs against them.
+numbers mean something only for that arm: ``flexarm sweep-report`` passes
+:func:`note_overlay` to the sweep report, which draws them (:func:`note_marks`) only when
+:func:`is_note_arm` says the sweep ran on it, and :mod:`.claims` checks our runs against
+them. The sweep report itself knows nothing of the note.
 """
 
 from __future__ import annotations
@@ -60,7 +61,6 @@ def _gravity_off(value: Any) -> bool:
 
 def _resolve(definition: Mapping[str, Any], relative: str) -> Path:
     """A path of the base scenario, resolved as :meth:`flexarm.scenario.Scenario.resolve`."""
-    # imported here: flexarm.sweep imports its report, which imports this module
     from flexarm.sweep.spec import source_path
 
     path = Path(relative)
@@ -109,3 +109,15 @@ def note_marks(axes: Sequence[Any], paths: Sequence[str], metric: str,
             ks = list(NOTE_FUZZY_OVERSHOOT)
             ax.plot(ks, [NOTE_FUZZY_OVERSHOOT[k] for k in ks], "*", color=fuzzy_color,
                     mec="k", ms=13, label="note: fuzzy (Figs. 7, 10)")
+
+
+def note_overlay(axes: Sequence[Any], paths: Sequence[str], metric: str,
+                 controllers: Sequence[str], definition: Mapping[str, Any],
+                 fuzzy_color: str | None = None) -> None:
+    """The sweep report's overlay of the note (:data:`flexarm.sweep.report.Overlay`).
+
+    :func:`note_marks` on a sweep of the note's own arm (:func:`is_note_arm`), nothing on
+    any other: another arm's plots carry no number of the note.
+    """
+    if is_note_arm(definition):
+        note_marks(axes, paths, metric, controllers, definition, fuzzy_color)

@@ -28,8 +28,8 @@ from flexarm.output import figures
 from flexarm.output.results import atomic_path, staged_output_dir, write_json, write_timeseries
 from flexarm.reproduction import study
 from flexarm.reproduction.claims import Claim, Runs, evaluate_claims
+from flexarm.result import SimulationResult
 from flexarm.scenario import load_scenario
-from flexarm.simulate import SimulationResult
 
 CONTROLLERS = ("fuzzy", "pd", "spong")
 PLANTS = ("nominal", "soft", "nonlinear")

@@ -10,12 +10,10 @@ For each metric (default: corner overshoot and RMS path error), ``sweep_<metric>
   deviation of :data:`BINS` equal-width bins as a band, per controller.
 
 Failed runs are crosses along the bottom edge at their parameter value. A controller has
-the same colour in every plot (:data:`CONTROLLER_COLORS`). The note's numbers are drawn
-(:func:`flexarm.reproduction.note.note_marks`) only for a sweep on the note's own arm
-(:func:`flexarm.reproduction.note.is_note_arm`: the shipped URDF, unedited and not varied,
-no gravity): on a stiffness axis its two plants (k = 500 and k = 200 N·m/rad) as dashed
-vertical lines and, for the fuzzy overshoot on linear joints, its values (0.089 and
-0.108 m, Figs. 7 and 10) as stars; any other arm's plots carry no number of the note.
+the same colour in every plot (:data:`CONTROLLER_COLORS`). An :data:`Overlay` may draw more
+on the axes: ``flexarm sweep-report`` passes the note's
+(:func:`flexarm.reproduction.note.note_overlay`, which draws only for a sweep on the note's
+own arm); this module knows nothing of the note.
 ``summary.csv`` has one row per run (parameters, status, scalar metrics, error);
 ``summary.md`` tabulates the metric per point and controller (grid) or its statistics per
 controller (random), and lists the failures.
@@ -25,7 +23,7 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeGuard
 
@@ -34,7 +32,6 @@ import numpy as np
 from flexarm.errors import ExportError
 from flexarm.output.figures import new_figure
 from flexarm.output.results import atomic_path
-from flexarm.reproduction.note import is_note_arm, note_marks
 from flexarm.sweep.store import ResultStore, RunRecord
 
 DEFAULT_METRICS = ("overshoot_m", "rms_path_error_m")
@@ -53,13 +50,20 @@ _LABELS = {
 #: default cycle, fixed per controller so that one controller looks the same in every
 #: plot; a convention of this report, not of the note).
 CONTROLLER_COLORS = {"fuzzy": "C0", "pd": "C1", "spong": "C2", "passive": "C7"}
+#: What an overlay draws on a sweep plot, called as ``overlay(axes, paths, metric,
+#: controllers, definition, fuzzy_color)``: the axes, the parameter on each one's x axis,
+#: the plotted metric, the controllers drawn there, the sweep's definition and the fuzzy
+#: controller's colour (:func:`flexarm.reproduction.note.note_overlay`).
+Overlay = Callable[[Sequence[Any], Sequence[str], str, Sequence[str], Mapping[str, Any],
+                    "str | None"], None]
 
 
 def _scalar(value: Any) -> TypeGuard[int | float]:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
-def _metric_label(metric: str) -> str:
+def metric_label(metric: str) -> str:
+    """The axis label of a metric (its name where none is set)."""
     return _LABELS.get(metric, metric)
 
 
@@ -69,7 +73,8 @@ def _axis_label(path: str, units: dict[str, str]) -> str:
 
 
 def write_report(
-    folder: Path, out: Path | None = None, metrics: Sequence[str] = DEFAULT_METRICS
+    folder: Path, out: Path | None = None, metrics: Sequence[str] = DEFAULT_METRICS,
+    overlay: Overlay | None = None,
 ) -> list[Path]:
     """Write the plots and summaries of the sweep in ``folder``; returns the files written.
 
@@ -77,6 +82,7 @@ def write_report(
         folder: a folder written by :func:`flexarm.sweep.run_sweep`.
         out: where to write (default ``folder/report``).
         metrics: keys of :meth:`flexarm.metrics.Metrics.to_dict` to plot and tabulate.
+        overlay: drawn on every plot (:data:`Overlay`), or None.
 
     Raises:
         ExportError: no results in ``folder``, no finished run, an unknown metric, or a
@@ -89,26 +95,26 @@ def write_report(
         records = store.records()
     if definition is None or not records:
         raise ExportError(f"{folder}: no finished runs to report yet")
-    available = _scalar_metrics(records)
+    available = scalar_metric_names(records)
     for metric in metrics:
         if available and metric not in available:
             raise ExportError(
                 f"unknown metric {metric!r}; available: {', '.join(sorted(available))}"
             )
-    note = is_note_arm(definition)
-    files = [_plot(metric, definition, records, out, note=note) for metric in metrics]
+    files = [_plot(metric, definition, records, out, overlay) for metric in metrics]
     files.append(_write_csv(definition, records, out / "summary.csv"))
     files.append(_write_markdown(definition, records, metrics, out / "summary.md"))
     return files
 
 
-def _paths(definition: dict[str, Any]) -> list[str]:
+def swept_paths(definition: dict[str, Any]) -> list[str]:
+    """The scenario paths a sweep's definition varies, in its order."""
     return [v["path"] for v in definition["variations"]]
 
 
 def _varied(definition: dict[str, Any], records: list[RunRecord]) -> list[str]:
     """The parameters that take more than one value."""
-    return [p for p in _paths(definition)
+    return [p for p in swept_paths(definition)
             if len({r.parameters.get(p) for r in records}) > 1]
 
 
@@ -119,9 +125,9 @@ def _value(record: RunRecord, metric: str) -> float:
 
 
 def _plot(metric: str, definition: dict[str, Any], records: list[RunRecord], out: Path,
-          *, note: bool = False) -> Path:
+          overlay: Overlay | None) -> Path:
     """Plot one metric to ``out/sweep_METRIC.png`` (:func:`sweep_figure`)."""
-    fig = sweep_figure(metric, definition, records, note=note)
+    fig = sweep_figure(metric, definition, records, overlay=overlay)
     png = out / f"sweep_{metric}.png"
     with atomic_path(png) as tmp:
         fig.savefig(tmp, format="png", dpi=120)
@@ -129,14 +135,14 @@ def _plot(metric: str, definition: dict[str, Any], records: list[RunRecord], out
 
 
 def sweep_figure(metric: str, definition: dict[str, Any], records: list[RunRecord],
-                 *, note: bool = False) -> Any:
+                 *, overlay: Overlay | None = None) -> Any:
     """One metric against the varied parameters, as a pyplot-free matplotlib ``Figure``.
 
     Args:
         metric: a key of :meth:`flexarm.metrics.Metrics.to_dict`.
         definition: the sweep's definition (:meth:`flexarm.sweep.ResultStore.definition`).
         records: its stored runs.
-        note: draw the note's numbers (a sweep on the note's arm).
+        overlay: drawn on the axes (:data:`Overlay`), or None.
     """
     def subplots(ncols: int, width: float, **kwargs: Any) -> tuple[Any, Any]:
         fig = new_figure(layout=None, figsize=(width, 4.2))
@@ -150,9 +156,8 @@ def sweep_figure(metric: str, definition: dict[str, Any], records: list[RunRecor
         fig, axes = subplots(len(varied), 5.0 * len(varied) + 1, squeeze=False)
         for ax, path in zip(axes[0], varied, strict=True):
             _scatter_bands(ax, path, metric, controllers, records, units)
-        if note:
-            note_marks(axes[0], varied, metric, controllers, definition,
-                       CONTROLLER_COLORS["fuzzy"])
+        if overlay is not None:
+            overlay(axes[0], varied, metric, controllers, definition, CONTROLLER_COLORS["fuzzy"])
     elif len(varied) == 2 and len({r.parameters[varied[1]] for r in records}) > MAX_LINES:
         fig, axes = subplots(len(controllers), 5.0 * len(controllers) + 1, squeeze=False)
         for ax, c in zip(axes[0], controllers, strict=True):
@@ -165,21 +170,21 @@ def sweep_figure(metric: str, definition: dict[str, Any], records: list[RunRecor
             _lines_by_second(ax, varied, metric, [r for r in records if r.controller == c],
                              units)
             ax.set_title(c)
-        if note:
-            note_marks(axes[0], varied[:1] * len(controllers), metric, [], definition)
+        if overlay is not None:
+            overlay(axes[0], varied[:1] * len(controllers), metric, [], definition, None)
     elif len(varied) == 1:
         fig = new_figure(layout=None, figsize=(7.0, 4.5))
         ax = fig.subplots()
         _lines(ax, varied[0], metric, controllers, records, units)
-        if note:
-            note_marks([ax], varied, metric, controllers, definition, CONTROLLER_COLORS["fuzzy"])
+        if overlay is not None:
+            overlay([ax], varied, metric, controllers, definition, CONTROLLER_COLORS["fuzzy"])
         axes = np.array([[ax]])
     else:
         fig = new_figure(layout=None, figsize=(5.0, 4.0))
         ax = fig.subplots()
         _bars(ax, metric, controllers, records)
         axes = np.array([[ax]])
-    axes[0][0].set_ylabel(_metric_label(metric))
+    axes[0][0].set_ylabel(metric_label(metric))
     for ax in axes[0]:
         ax.grid(True, alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
@@ -194,7 +199,7 @@ def _title(definition: dict[str, Any], metric: str) -> str:
     design = (f"{definition['samples']} random samples, seed {definition['seed']}"
               if definition["design"] == "random" else "grid")
     duration = f", {definition['duration']:g} s runs" if definition.get("duration") else ""
-    return (f"{_metric_label(metric)}: scenario {definition['scenario']!r}, {variations} "
+    return (f"{metric_label(metric)}: scenario {definition['scenario']!r}, {variations} "
             f"({design}{duration})")
 
 
@@ -249,7 +254,7 @@ def _heat_map(fig: Any, ax: Any, varied: list[str], metric: str, records: list[R
         if r.status == "done":
             grid[ys.index(r.parameters[second]), xs.index(r.parameters[first])] = _value(r, metric)
     image = ax.pcolormesh(_edges(xs), _edges(ys), np.ma.masked_invalid(grid), shading="flat")
-    fig.colorbar(image, ax=ax, label=_metric_label(metric))
+    fig.colorbar(image, ax=ax, label=metric_label(metric))
     failed = [(r.parameters[first], r.parameters[second]) for r in records if r.status == "failed"]
     if failed:
         ax.plot(*zip(*failed, strict=True), "x", color="red", ms=6, label="failed")
@@ -303,7 +308,8 @@ def _bars(ax: Any, metric: str, controllers: list[str], records: list[RunRecord]
     ax.set_xticks(range(len(controllers)), controllers)
 
 
-def _scalar_metrics(records: list[RunRecord]) -> list[str]:
+def scalar_metric_names(records: list[RunRecord]) -> list[str]:
+    """The metrics the runs stored with a number (or None), in first-seen order."""
     keys: dict[str, None] = {}
     for r in records:
         for k, v in (r.metrics or {}).items():
@@ -313,8 +319,8 @@ def _scalar_metrics(records: list[RunRecord]) -> list[str]:
 
 
 def _write_csv(definition: dict[str, Any], records: list[RunRecord], path: Path) -> Path:
-    paths = _paths(definition)
-    metrics = _scalar_metrics(records)
+    paths = swept_paths(definition)
+    metrics = scalar_metric_names(records)
     header = ["id", "seq", "controller", *paths, "status", *metrics, "elapsed_s", "attempts",
               "worker", "error"]
     with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as f:
@@ -335,7 +341,7 @@ def _fmt(value: float) -> str:
 
 def _write_markdown(definition: dict[str, Any], records: list[RunRecord], metrics: Sequence[str],
                     path: Path) -> Path:
-    paths = _paths(definition)
+    paths = swept_paths(definition)
     controllers = list(definition["controllers"])
     done = sum(r.status == "done" for r in records)
     failed = len(records) - done
@@ -354,11 +360,11 @@ def _write_markdown(definition: dict[str, Any], records: list[RunRecord], metric
         "",
     ]
     for metric in metrics:
-        lines += [f"## {_metric_label(metric)}", ""]
+        lines += [f"## {metric_label(metric)}", ""]
         if definition["design"] == "grid":
-            lines += _grid_table(metric, paths, controllers, records)
+            lines += grid_table(metric, paths, controllers, records)
         else:
-            lines += _stats_table(metric, controllers, records)
+            lines += stats_table(metric, controllers, records)
         lines.append("")
     failures = [r for r in records if r.status == "failed"]
     if failures:
@@ -375,8 +381,9 @@ def _write_markdown(definition: dict[str, Any], records: list[RunRecord], metric
     return path
 
 
-def _grid_table(metric: str, paths: list[str], controllers: list[str],
+def grid_table(metric: str, paths: list[str], controllers: list[str],
                 records: list[RunRecord]) -> list[str]:
+    """A grid sweep's metric per point and controller, as the lines of a Markdown table."""
     cells: dict[tuple[float, ...], dict[str, str]] = {}
     for r in records:
         point = tuple(r.parameters[p] for p in paths)
@@ -390,7 +397,8 @@ def _grid_table(metric: str, paths: list[str], controllers: list[str],
     return out
 
 
-def _stats_table(metric: str, controllers: list[str], records: list[RunRecord]) -> list[str]:
+def stats_table(metric: str, controllers: list[str], records: list[RunRecord]) -> list[str]:
+    """A random sweep's metric statistics per controller, as Markdown table lines."""
     out = ["| controller | done | failed | mean | std | min | 5 % | median | 95 % | max |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     for c in controllers:

@@ -12,20 +12,20 @@ import base64
 import html
 import io
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from flexarm.errors import ExportError
-from flexarm.reproduction.note import is_note_arm
 from flexarm.sweep.report import (
     DEFAULT_METRICS,
-    _grid_table,
-    _metric_label,
-    _paths,
-    _scalar_metrics,
-    _stats_table,
+    Overlay,
+    grid_table,
+    metric_label,
+    scalar_metric_names,
+    stats_table,
     sweep_figure,
+    swept_paths,
 )
 from flexarm.sweep.store import ResultStore, RunRecord
 
@@ -38,11 +38,14 @@ class SweepResults:
         folder: the sweep's folder.
         definition: what the sweep is (controllers, variations, design), as stored.
         records: every stored run, in design order.
+        overlay: drawn on every figure (:data:`flexarm.sweep.report.Overlay`; the note's
+            marks are :func:`flexarm.reproduction.note.note_overlay`), or None.
     """
 
     folder: Path
     definition: dict[str, Any]
     records: tuple[RunRecord, ...]
+    overlay: Overlay | None = field(default=None, repr=False, compare=False)
 
     @property
     def done(self) -> int:
@@ -57,7 +60,7 @@ class SweepResults:
     @property
     def metric_names(self) -> list[str]:
         """The scalar metrics the runs stored (``overshoot_m``, ``rms_path_error_m``, ...)."""
-        return _scalar_metrics(list(self.records))
+        return scalar_metric_names(list(self.records))
 
     def table(self, metric: str = "overshoot_m") -> list[list[str]]:
         """One metric as rows of text, header first (the tables of ``summary.md``).
@@ -69,11 +72,11 @@ class SweepResults:
             ExportError: the runs stored no such metric.
         """
         self._check(metric)
-        paths, controllers = _paths(self.definition), list(self.definition["controllers"])
+        paths, controllers = swept_paths(self.definition), list(self.definition["controllers"])
         if self.definition["design"] == "grid":
-            lines = _grid_table(metric, paths, controllers, list(self.records))
+            lines = grid_table(metric, paths, controllers, list(self.records))
         else:
-            lines = _stats_table(metric, controllers, list(self.records))
+            lines = stats_table(metric, controllers, list(self.records))
         return [[cell.strip() for cell in line.strip("|").split("|")]
                 for i, line in enumerate(lines) if i != 1]  # line 1: the markdown rule
 
@@ -84,8 +87,7 @@ class SweepResults:
             ExportError: the runs stored no such metric.
         """
         self._check(metric)
-        return sweep_figure(metric, self.definition, list(self.records),
-                            note=is_note_arm(self.definition))
+        return sweep_figure(metric, self.definition, list(self.records), overlay=self.overlay)
 
     def to_pandas(self) -> Any:
         """One row per run, as a ``pandas.DataFrame`` (the columns of ``summary.csv``).
@@ -101,7 +103,7 @@ class SweepResults:
         except ImportError as exc:
             raise ExportError(f"to_pandas needs pandas, which flexarm does not require "
                               f"({exc}): pip install pandas") from exc
-        paths, metrics = _paths(self.definition), self.metric_names
+        paths, metrics = swept_paths(self.definition), self.metric_names
         rows = []
         for r in self.records:
             m = r.metrics or {}
@@ -132,7 +134,7 @@ class SweepResults:
             buffer = io.BytesIO()
             self.figure(metric).savefig(buffer, format="png", dpi=80)
             png = base64.b64encode(buffer.getvalue()).decode("ascii")
-            parts.append(f"<h4>{html.escape(_metric_label(metric))}</h4>"
+            parts.append(f"<h4>{html.escape(metric_label(metric))}</h4>"
                          f"<table><tr>{head}</tr>{body}</table>"
                          f'<img alt="{html.escape(metric)}" src="data:image/png;base64,{png}">')
         return "<div class='flexarm-sweep'>" + "".join(parts) + "</div>"
@@ -148,8 +150,11 @@ class SweepResults:
                               f"{', '.join(sorted(available)) or 'none (no run is done)'}")
 
 
-def load_results(folder: str | Path) -> SweepResults:
+def load_results(folder: str | Path, overlay: Overlay | None = None) -> SweepResults:
     """The stored runs of a sweep folder (``flexarm sweep --out FOLDER``).
+
+    ``overlay`` is drawn on its figures (``flexarm.reproduction.note.note_overlay``: the
+    note's numbers, on a sweep of the note's arm, as ``flexarm sweep-report`` draws them).
 
     Raises:
         ExportError: the folder holds no sweep results, or no sweep definition yet.
@@ -160,4 +165,4 @@ def load_results(folder: str | Path) -> SweepResults:
         records = tuple(store.records())
     if definition is None:
         raise ExportError(f"{folder}: the results store holds no sweep definition")
-    return SweepResults(folder, definition, records)
+    return SweepResults(folder, definition, records, overlay)

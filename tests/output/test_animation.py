@@ -36,7 +36,7 @@ import flexarm.output.animation as animation
 from flexarm import FuzzyAdaptiveController, load_arm, simulate, square
 from flexarm.errors import ExportError
 from flexarm.output.animation import deflection_scale_for, frame_times, write_html
-from flexarm.simulate import SimulationResult
+from flexarm.result import SimulationResult
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import html
 import re
 import sqlite3
+import subprocess
 import sys
 from dataclasses import replace
 
@@ -19,7 +20,7 @@ from flexarm import FuzzyAdaptiveController, simulate, square
 from flexarm.errors import ExportError, SimulationError
 from flexarm.metrics import evaluate
 from flexarm.output.animation import html_page
-from flexarm.output.notebook import InlineHTML, iframe
+from flexarm.output.notebook import InlineHTML, iframe, result_html
 from flexarm.output.results import timeseries_columns
 
 
@@ -36,7 +37,7 @@ def test_result_knows_its_plant_and_trajectory_and_measures_itself(run, nominal)
     with pytest.raises(SimulationError, match="no trajectory to measure against"):
         bare.metrics()
     with pytest.raises(ExportError, match="does not know its arm"):
-        bare.show()
+        flexarm.show(bare)
 
 
 def test_repr_is_one_short_line_with_the_headline_numbers(run):
@@ -75,7 +76,7 @@ def test_component_reprs_are_concise_and_name_their_parameters(arm, nominal):
 
 def test_to_pandas_is_the_timeseries_table(run):
     pd = pytest.importorskip("pandas")
-    frame = run.to_pandas()
+    frame = flexarm.to_pandas(run)
     columns = timeseries_columns(run)
     assert frame.index.name == "t"
     np.testing.assert_array_equal(frame.index.to_numpy(), run.t)
@@ -88,14 +89,14 @@ def test_to_pandas_is_the_timeseries_table(run):
 def test_to_pandas_without_pandas_says_how_to_install_it(run, monkeypatch):
     monkeypatch.setitem(sys.modules, "pandas", None)
     with pytest.raises(ExportError, match="pip install pandas"):
-        run.to_pandas()
+        flexarm.to_pandas(run)
 
 
 def test_plot_is_the_tracking_figure_and_leaves_the_backend_alone(run):
     import matplotlib
 
     before = matplotlib.get_backend()
-    fig = run.plot("a title")
+    fig = flexarm.plot(run, "a title")
     assert len(fig.axes) == 3 and fig._suptitle.get_text() == "a title"
     assert [ax.get_title() for ax in fig.axes] == ["trajectory", "control gains",
                                                    "control input torque"]
@@ -105,7 +106,7 @@ def test_plot_is_the_tracking_figure_and_leaves_the_backend_alone(run):
 
 
 def test_inline_html_is_the_animate_page_in_an_iframe_srcdoc(run, nominal):
-    fragment = run.show(fps=10).html
+    fragment = flexarm.show(run, fps=10).html
     match = re.fullmatch(r'<iframe class="flexarm-animation" title="[^"]*" srcdoc="([^"]*)" '
                          r'style="[^"]*"></iframe>', fragment, flags=re.S)
     assert match, fragment[:300]
@@ -120,27 +121,54 @@ def test_inline_html_is_the_animate_page_in_an_iframe_srcdoc(run, nominal):
     assert scene(page) == scene(expected) and len(scene(page)) > 10
     assert page.split("var commands = [")[0] == expected.split("var commands = [")[0]
     assert page.lstrip().lower().startswith("<!doctype html>")
-    assert isinstance(run.show(), InlineHTML) and "characters" in repr(run.show())
-    whole = run._repr_html_()
+    assert isinstance(flexarm.show(run), InlineHTML) and "characters" in repr(flexarm.show(run))
+    whole = result_html(run)
     assert "<table class='flexarm-result'>" in whole and "srcdoc=" in whole
     for bad in (0, -5, 2.5, True):
         with pytest.raises(ExportError, match="height must be a whole number > 0"):
             iframe("<html></html>", bad)
     with pytest.raises(ExportError, match="fps must be a finite number > 0"):
-        run.show(fps=0)
+        flexarm.show(run, fps=0)
     # without its arm, the notebook display says why instead of raising
-    assert "no animation: this result does not know its arm" in replace(
-        run, plant=None)._repr_html_()
+    assert "no animation: this result does not know its arm" in result_html(
+        replace(run, plant=None))
+
+
+def test_ipython_displays_a_result_as_its_table_and_animation():
+    """The result is data: IPython's HTML formatter, registered when flexarm is imported
+    in IPython, draws it (flexarm.output.notebook.result_html)."""
+    code = ("from IPython.core.interactiveshell import InteractiveShell\n"
+            "shell = InteractiveShell.instance()\n"
+            "import flexarm\n"
+            "plant = flexarm.FlexibleJointArm(flexarm.load_arm(), flexarm.LinearJoints(500., 1.))\n"
+            "r = flexarm.simulate(plant, flexarm.FuzzyAdaptiveController(), flexarm.square(),"
+            " duration=1.0)\n"
+            "data, _ = shell.display_formatter.format(r)\n"
+            "print(\"<table class='flexarm-result'>\" in data['text/html'], "
+            "'srcdoc=' in data['text/html'], data['text/plain'] == repr(r))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["True", "True", "True"], proc.stdout
+
+
+def test_metrics_are_a_mapping_of_the_metrics_json_names(run):
+    m = run.metrics()
+    assert dict(m) == m.to_dict() and m["overshoot_m"] == m.overshoot_m
+    assert m["integration_method"] == run.method == "RK45"
+    assert m["integration_reason"] == "controller"  # the law's declared method
+    with pytest.raises(KeyError):
+        m["no such metric"]
 
 
 def test_inline_animation_renders_the_arm_in_headless_chromium(run, tmp_path):
-    """A page laid out like a notebook's output: text, then result._repr_html_(). The arm's
+    """A page laid out like a notebook's output: text, then the result's HTML display. The arm's
     links are drawn in the iframe, and move when the animation is seeked."""
     binary = _chromium()
     notebook = tmp_path / "notebook.html"
     notebook.write_text("<!DOCTYPE html><html><body style='margin:0'>"
                         "<div style='height:40px'>In [1]: result</div>"
-                        f"{run._repr_html_()}</body></html>", encoding="utf-8")
+                        f"{result_html(run)}</body></html>", encoding="utf-8")
     url = notebook.resolve().as_uri()
     browser = DevTools(binary, tmp_path / "profile", allowed_file=url)
     frame = "document.querySelector('iframe.flexarm-animation')"
