@@ -50,8 +50,9 @@ def test_every_public_module_has_an_api_page(site):
         text = page.read_text(encoding="utf-8")
         assert 'class="doc doc-' in text, f"{module}: no mkdocstrings output"
     simulate = (site / "api" / "flexarm.simulate" / "index.html").read_text()
-    assert "flexarm.simulate.SimulationResult" in simulate and "Integrate the closed loop" \
-        in simulate
+    assert "Integrate the closed loop" in simulate
+    result = (site / "api" / "flexarm.result" / "index.html").read_text()
+    assert "flexarm.result.SimulationResult" in result and "summary" in result
     index = (site / "api" / "index.html").read_text()
     assert index.count('href="../api/') + index.count('href="flexarm') >= len(
         api_pages.public_modules())
