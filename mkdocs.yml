@@ -54,6 +54,7 @@ nav:
       - Equations: equations.md
       - Arms and URDFs: arms.md
       - Joint models: joints.md
+      - Writing a controller: controllers.md
       - Reference model: reference_model.md
       - Fuzzy adaptation: fuzzy.md
       - Baselines: baselines.md

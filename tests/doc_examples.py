@@ -2,7 +2,8 @@
 
 Each fenced block names its kind: ``bash``/``sh`` (shell commands, run from the clone's top
 folder), ``python`` (saved as a script and run with python), ``toml`` (a scenario file,
-simulated for half a second) or ``text`` (a synopsis or printed output, not run).
+simulated for half a second; a package's ``[project`` table is only parsed) or ``text``
+(a synopsis or printed output, not run).
 
 A page's blocks run in order in one folder that looks like a clone (the repository's
 top-level entries linked in, ``.venv`` the environment running the tests), so that later

@@ -8,9 +8,11 @@ environment (tests/test_packaging.py).
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -71,6 +73,8 @@ def test_the_examples_of_a_page_run_in_order(page, tmp_path):
             path = folder / f"block{n}.py"
             path.write_text(small(block.text))
             _run([sys.executable, str(path)], folder, block.id)
+        elif block.kind == "toml" and re.search(r"^\[project", block.text, re.M):
+            tomllib.loads(block.text)  # a package's configuration: it parses
         elif block.kind == "toml":
             path = folder / f"block{n}.toml"
             path.write_text(block.text)

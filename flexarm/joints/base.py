@@ -21,10 +21,14 @@ from flexarm.registry import Registry
 
 
 class JointModel(Protocol):
-    """What the plant needs from a joint model; all arrays have shape (n,).
+    """What the plant needs from a joint model; arrays have shape (n,), or (N, n) in a batch.
 
     A joint model is a frozen dataclass whose parameters are declared on its fields
-    (:mod:`flexarm.parameters`); ``name`` is its ``joints.model`` in a scenario.
+    (:mod:`flexarm.parameters`); ``name`` is its ``joints.model`` in a scenario. The batch
+    integrator (:mod:`flexarm.batch`) evaluates N runs at once with one object whose
+    numeric fields are stacked per run, (N, 1) for a scalar and (N, n) per joint, and the
+    states (N, n): the methods must be element-wise in numpy (broadcasting, no loop over
+    joints and no ``float()`` of a field) to batch. docs/joints.md has a plugin example.
     """
 
     name: ClassVar[str]
@@ -60,6 +64,15 @@ class JointModel(Protocol):
 
         With S, the plant's accelerations solve ``[[M, S], [Sᵀ, J_m]] [q̈; q̈_m] = rhs``
         (Spong's reduced model is S = 0).
+        """
+        ...
+
+    def nominal_stiffness(self) -> np.ndarray:
+        """The stiffness k [N·m/rad] per joint that sets the elastic time scale.
+
+        What the scaling rule (:mod:`flexarm.tuning.scaling`) carries the note's gains by,
+        ω_f = min √(k / J_m): the linear model's k, the nonlinear model's large-deflection
+        k1. A model without one cannot be tuned from the scaling rule's start.
         """
         ...
 

@@ -54,3 +54,7 @@ class LinearJoints:
     def coupling(self) -> None:
         """None: the linear model neglects motor-link inertial coupling."""
         return None
+
+    def nominal_stiffness(self) -> np.ndarray:
+        """k [N·m/rad] per joint."""
+        return np.asarray(self.stiffness, dtype=float)

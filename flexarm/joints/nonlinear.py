@@ -209,6 +209,10 @@ class NonlinearJoints:
         r = np.broadcast_to(np.atleast_1d(np.asarray(self.gear_ratio, dtype=float)), jm.shape)
         return np.triu(np.broadcast_to(jm / r, (jm.size, jm.size)), k=1)
 
+    def nominal_stiffness(self) -> np.ndarray:
+        """k1 [N·m/rad] per joint, the large-deflection stiffness (the note's k)."""
+        return np.asarray(self.stiffness, dtype=float)
+
 
 def _log_cosh(x: np.ndarray) -> np.ndarray:
     """ln cosh x without overflow: |x| + ln(1 + e^(−2|x|)) − ln 2."""

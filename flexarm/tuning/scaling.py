@@ -130,7 +130,11 @@ def scales(scenario: Any) -> Scales:
         raise ScenarioError(f"scaling rule: {exc}") from exc
     joints = plant.joints
     n = arm.nq
-    k = per_joint(getattr(joints, "stiffness", np.nan), n, "joints.stiffness", ScenarioError)
+    if not callable(getattr(joints, "nominal_stiffness", None)):
+        raise ScenarioError(f"scaling rule: the joint model {joints.name!r} has no "
+                            "nominal_stiffness() (the stiffness that sets the elastic time "
+                            "scale; docs/joints.md)")
+    k = per_joint(joints.nominal_stiffness(), n, "joints.stiffness", ScenarioError)
     jm = per_joint(joints.motor_inertia, n, "joints.motor_inertia", ScenarioError)
     if not (np.all(np.isfinite(k)) and np.all(k > 0)):
         raise ScenarioError(f"scaling rule: the joint model {joints.name!r} declares no "
