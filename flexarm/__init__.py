@@ -13,7 +13,7 @@ __version__ = "0.2.0"
 
 from typing import TYPE_CHECKING, Any
 
-from flexarm.arm import Arm, load_arm, load_example_arm, shipped_urdf
+from flexarm.arm import Arm, load_arm, shipped_urdf
 from flexarm.controllers import (
     CompositeController,
     Controller,
@@ -29,6 +29,7 @@ from flexarm.joints import JointModel, LinearJoints, NonlinearJoints
 from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
 from flexarm.result import SimulationResult
+from flexarm.robots import load_example_arm
 from flexarm.simulate import simulate
 from flexarm.trajectory import Circle, Plane, Polyline, Trajectory, square
 

@@ -59,7 +59,7 @@ from typing import Any
 
 import numpy as np
 
-from flexarm.arm import Arm, TermsPass
+from flexarm.arm import Arm
 from flexarm.controllers.base import Controller, Observation
 from flexarm.disturbances import Actuators, Disturbance, SensorNoise
 from flexarm.errors import EvaluationBudgetError, FlexarmError, SimulationError
@@ -82,6 +82,7 @@ from flexarm.simulate import (
     budget_message,
     simulate,
 )
+from flexarm.terms import TermsPass
 from flexarm.trajectory import Trajectory
 
 # Dormand–Prince 5(4), scipy's RK45 tableau (rk.py), as Python floats.
@@ -317,7 +318,7 @@ class _Evaluator:
     """The closed loop's right-hand side of several runs at once, one row per run.
 
     The equations are those of :class:`flexarm.simulate._ClosedLoop`, from the same
-    functions: :class:`~flexarm.arm.TermsPass` (Pinocchio, run by run),
+    functions: :class:`~flexarm.terms.TermsPass` (Pinocchio, run by run),
     :meth:`~flexarm.reference.ReferenceModel.derivative`, the trajectory's ``sample``,
     the controller class's :meth:`~flexarm.controllers.base.Controller.batch_law` and
     :func:`~flexarm.plant.link_motor_accelerations`.
@@ -732,7 +733,7 @@ def _result(p: _Prepared, X: np.ndarray, evaluations: int, clock: float,
     Its ``wall_time_s`` is from ``clock`` (the batch's start) to the end of its sampling,
     as a single run's covers its integration and sampling.
 
-    Pinocchio's pass over the samples is a :class:`~flexarm.arm.TermsPass` of
+    Pinocchio's pass over the samples is a :class:`~flexarm.terms.TermsPass` of
     :data:`~flexarm.arm.TERMS_BLOCK` rows per arm, kept in ``samplers`` for the batch's
     other runs of that arm.
     """

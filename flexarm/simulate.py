@@ -26,7 +26,6 @@ from typing import Any
 
 import numpy as np
 
-from flexarm.arm import TERMS_BLOCK, TermsPass
 from flexarm.controllers.base import Controller, Observation, check_contract
 from flexarm.disturbances import (
     Actuators,
@@ -40,6 +39,7 @@ from flexarm.ik import ELBOWS, SINGULARITY_MARGIN, check_reachable, default_seed
 from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
 from flexarm.result import SimulationResult
+from flexarm.terms import TERMS_BLOCK, TermsPass
 from flexarm.trajectory import Trajectory, separated
 
 #: Tolerances chosen by measurement (docs/simulation.md): on the nominal fuzzy run they
@@ -506,7 +506,7 @@ def _sample(loop: _ClosedLoop, t: np.ndarray, X: np.ndarray,
 
     The observation of every sample is built stacked (``_ClosedLoop.observe``'s
     quantities for N instants at once: Pinocchio sample by sample through
-    ``sampler``, a :class:`~flexarm.arm.TermsPass` of the plant's arm, made here if not
+    ``sampler``, a :class:`~flexarm.terms.TermsPass` of the plant's arm, made here if not
     given; the trajectory's ``sample``, the reference model's ``derivative`` on arrays)
     and handed to the controller's
     :meth:`~flexarm.controllers.base.Controller.outputs_stacked`; a test holds it to the

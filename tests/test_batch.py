@@ -20,7 +20,6 @@ from flexarm import (
     shipped_urdf,
     square,
 )
-from flexarm.arm import TermsPass
 from flexarm.batch import Run, simulate_many
 from flexarm.controllers.base import (
     Controller,
@@ -33,6 +32,7 @@ from flexarm.fuzzy import OutputGains
 from flexarm.plant import _solve_small
 from flexarm.reference import FORMS
 from flexarm.simulate import _ClosedLoop
+from flexarm.terms import TermsPass
 
 FIELDS = ("t", "q", "dq", "qm", "dqm", "tau", "y", "y_ref", "p_d", "v_d", "z")
 
@@ -213,7 +213,8 @@ def test_a_kept_terms_pass_reads_every_call_afresh(arm):
     """A batch keeps one TermsPass (each row its own Pinocchio data, read through views
     made once): called again at other states, in blocks of more rows than it has, and
     after dropping rows, every row is still Arm.terms at its own state."""
-    from flexarm.arm import TermsPass, shipped_urdf
+    from flexarm.arm import shipped_urdf
+    from flexarm.terms import TermsPass
 
     three = load_arm(shipped_urdf("three_link_planar.urdf"))
     rows = TermsPass([arm] * 4)
@@ -248,7 +249,8 @@ def test_a_kinematic_pass_is_the_full_pass_without_the_dynamics(arm):
     on the note's arm, a redundant planar arm and the 6-joint UR5 in gravity (where
     computeFrameJacobian would round otherwise), in blocks of more rows than the pass
     has."""
-    from flexarm.arm import load_example_arm, shipped_urdf
+    from flexarm.arm import shipped_urdf
+    from flexarm.robots import load_example_arm
 
     rng = np.random.default_rng(9)
     for each in (arm, load_arm(shipped_urdf("three_link_planar.urdf")), load_example_arm()):
@@ -268,16 +270,16 @@ def test_gathered_rows_are_np_array_of_the_list():
     """TermsPass's stacking (one bytes join of the rows' memory) is np.array of the list,
     to the bit: on row-order arrays, through the fallback for column-order ones (which
     the join refuses), and for no rows."""
-    from flexarm.arm import _gather
+    from flexarm.terms import gather
 
     rng = np.random.default_rng(8)
     rows = [rng.normal(size=(6, 3)) for _ in range(7)]
-    np.testing.assert_array_equal(_gather(rows, (6, 3)), np.array(rows))
+    np.testing.assert_array_equal(gather(rows, (6, 3)), np.array(rows))
     columns = [np.asfortranarray(r) for r in rows]  # not in row order: np.array's path
-    np.testing.assert_array_equal(_gather(columns, (6, 3)), np.array(rows))
+    np.testing.assert_array_equal(gather(columns, (6, 3)), np.array(rows))
     flat = [r[0] for r in rows]  # (3,) views
-    np.testing.assert_array_equal(_gather(flat, (3,)), np.array(flat))
-    assert _gather([], (2,)).shape == (0, 2)
+    np.testing.assert_array_equal(gather(flat, (3,)), np.array(flat))
+    assert gather([], (2,)).shape == (0, 2)
 
 
 def test_blocks_are_the_pass_row_by_row(arm):

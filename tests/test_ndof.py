@@ -17,9 +17,10 @@ from flexarm import (
     simulate,
     square,
 )
-from flexarm.arm import EXAMPLE_ARMS, TermsPass, load_example_arm
 from flexarm.errors import TrajectoryError, UrdfError
 from flexarm.ik import check_reachable, reach_bound, solve_ik, task_rank
+from flexarm.robots import EXAMPLE_ARMS, load_example_arm
+from flexarm.terms import TermsPass
 from flexarm.trajectory import Circle, Plane
 
 TINY = 1e-6  # kg·m²: rotational inertia of the point-mass URDFs

@@ -93,7 +93,7 @@ def test_the_rule_gets_the_ur5_close_before_any_search():
         arm = flexarm.load_example_arm("ur5")
     except flexarm.FlexarmError as exc:
         pytest.skip(str(exc))
-    from flexarm.arm import example_robot_data_dir
+    from flexarm.robots import example_robot_data_dir
 
     share = example_robot_data_dir()
     q0 = np.array([0.0, -1.2, 1.5, -1.8, -1.57, 0.0])

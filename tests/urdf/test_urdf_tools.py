@@ -121,7 +121,7 @@ def test_link_changes_in_memory_equal_the_written_edit(tmp_path, rng):
     assert list(tmp_path.iterdir()) == [tmp_path / "edited.urdf"]
     with pytest.raises(UrdfError, match="link9.mass: no link named 'link9'"):
         load_arm(link_changes={"link9.mass": 1.0})
-    from flexarm.arm import EXAMPLE_ARMS, example_robot_data_dir
+    from flexarm.robots import EXAMPLE_ARMS, example_robot_data_dir
 
     try:
         share = example_robot_data_dir()
@@ -280,7 +280,7 @@ def test_edit_refuses_to_overwrite_and_bad_options(tmp_path):
 
 
 def test_edit_of_an_example_robot_data_arm(tmp_path):
-    from flexarm.arm import EXAMPLE_ARMS, example_robot_data_dir
+    from flexarm.robots import EXAMPLE_ARMS, example_robot_data_dir
 
     try:
         share = example_robot_data_dir()
