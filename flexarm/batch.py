@@ -121,8 +121,8 @@ class Run:
     """One run of a batch: the arguments of :func:`~flexarm.simulate.simulate`.
 
     Every field is the argument of the same name of :func:`~flexarm.simulate.simulate`
-    (``method`` None: the controller's ``integration_method``; only RK45 runs without
-    noise, disturbances or actuator limits are batched, the others run alone).
+    (``method`` None: the controller's ``integration_method``; RK45 runs are batched,
+    with their noise, disturbances and actuator limits too, the others run alone).
     """
 
     plant: FlexibleJointArm
@@ -164,8 +164,7 @@ class Outcome:
             or the scipy method of :func:`~flexarm.simulate.simulate`.
         batched: True when the run was integrated in the batch.
         reason: why this method: ``"batch"``, ``"method"`` (the controller's or the run's
-            method is not RK45), ``"perturbations"`` (noise, disturbances or limits: the
-            single-run path), ``"stiff at t = … s"`` or ``"step collapse at t = … s"``.
+            method is not RK45), ``"stiff at t = … s"`` or ``"step collapse at t = … s"``.
         steps, rejected_steps: accepted and rejected steps in the batch (0 for scipy runs).
     """
 
@@ -228,17 +227,13 @@ def simulate_many(
 
     groups: dict[tuple[Any, ...], list[tuple[int, _Prepared]]] = {}
     for i, run in enumerate(runs):
-        if run.noise is not None or run.disturbance is not None or run.actuators is not None:
-            # noise, disturbances and limits are the single-run path's alone
-            done(i, _alone(run, run.method or run.controller.integration_method,
-                           "perturbations"))
-            continue
         try:
             prepared = _prepare(run.plant, run.controller, run.trajectory, run.duration, run.q0,
                                 run.dq0, run.qm0, run.dqm0, run.reference, run.rtol, run.atol,
                                 run.method, run.sample_rate, run.min_step,
                                 run.singularity_margin, reachable, elbow=run.elbow,
-                                max_evaluations=run.max_evaluations)
+                                noise=run.noise, disturbance=run.disturbance,
+                                actuators=run.actuators, max_evaluations=run.max_evaluations)
         except FlexarmError as exc:
             done(i, Outcome(None, exc, run.method or run.controller.integration_method, False,
                             "setup"))
@@ -266,8 +261,8 @@ def _alone(run: Run, method: str, reason: str) -> Outcome:
     Its result names the method as that run alone would (``"controller"`` or ``"run"``),
     unless the batch switched it (``reason`` then says why).
     """
-    try:
-        result = run.simulate(method=method)
+    try:  # a run that is not RK45 is simulated as it would be alone (its own method)
+        result = run.simulate() if reason == "method" else run.simulate(method=method)
     except FlexarmError as exc:
         return Outcome(None, exc, method, False, reason)
     if reason != "method":
@@ -279,9 +274,10 @@ def _group_key(p: _Prepared) -> tuple[Any, ...]:
     """Runs with equal keys are integrated together."""
     loop = p.loop
     joints = loop.plant.joints
+    noisy = loop.perturbations is not None and loop.perturbations.noise is not None
     return (type(loop.controller), loop.controller.state_size, loop.plant.n,
             tuple(loop.plant.arm.task.rows), _fixed_fields(joints),
-            loop.plant.coupling_terms is None, _fixed_fields(loop.reference), p.x0.size)
+            loop.plant.coupling_terms is None, _fixed_fields(loop.reference), p.x0.size, noisy)
 
 
 def _fixed_fields(component: Any) -> tuple[Any, ...]:
@@ -324,13 +320,25 @@ class _Evaluator:
     :func:`~flexarm.plant.link_motor_accelerations`.
     """
 
-    def __init__(self, prepared: Sequence[_Prepared], terms: TermsPass | None = None) -> None:
+    def __init__(self, prepared: Sequence[_Prepared], terms: TermsPass | None = None,
+                 true_terms: TermsPass | None = None) -> None:
         loops = [p.loop for p in prepared]
         plant = loops[0].plant
         self.n, self.n_plant, self.n_ref = plant.n, loops[0].n_plant, loops[0].n_ref
         self.arms = [loop.plant.arm for loop in loops]
         #: Pinocchio's pass of every row, each with its own Data (given: kept rows' ones)
         self.terms = TermsPass(self.arms) if terms is None else terms
+        #: the rows' noise, disturbances and limits (:class:`BoundPerturbations`)
+        self.perturbed = [(r, loop.perturbations) for r, loop in enumerate(loops)
+                          if loop.perturbations is not None]
+        self.limited = any(p.limit is not None for _, p in self.perturbed)
+        self.pushed = any(p.disturbance is not None or p.torque is not None
+                          for _, p in self.perturbed)
+        #: with noise (a batch has noise on every row or none, :func:`_group_key`), the
+        #: controller's terms are at the measured state and the plant's at the true one
+        noisy = any(p.noise is not None for _, p in self.perturbed)
+        self.true_terms = (None if not noisy else
+                           TermsPass(self.arms) if true_terms is None else true_terms)
         self.joints = _stack([loop.plant.joints for loop in loops])
         self.jm = np.array([loop.plant._jm for loop in loops])
         coupling = [loop.plant.coupling_terms for loop in loops]
@@ -360,18 +368,36 @@ class _Evaluator:
         return p_d, v_d
 
     def __call__(self, t: np.ndarray, x: np.ndarray) -> np.ndarray:
-        """ẋ (N, d) of the runs at times t (N,) and states x (N, d)."""
+        """ẋ (N, d) of the runs at times t (N,) and states x (N, d).
+
+        With perturbations, as :meth:`flexarm.simulate._ClosedLoop.rhs` has them, row by
+        row with the same functions: the controller sees x + n(t), the plant moves under
+        the applied (saturated) torque and the external link torque at the true state.
+        """
         n, a = self.n, self.n_plant
         b = a + self.n_ref
-        q, dq, qm, dqm = x[:, :n], x[:, n : 2 * n], x[:, 2 * n : 3 * n], x[:, 3 * n : a]
-        terms = self.terms(q, dq)
+        q, dq, dqm = x[:, :n], x[:, n : 2 * n], x[:, 3 * n : a]
+        seen = x[:, :a]
+        if self.true_terms is not None:
+            seen = seen.copy()
+            for r, p in self.perturbed:
+                seen[r] = p.measure(float(t[r]), x[r, :a])
+        terms = self.terms(seen[:, :n], seen[:, n : 2 * n])
         p_d, v_d = self.trajectory(t)
         x_ref = x[:, a:b]
         dx_ref = self.reference.derivative(x_ref, p_d, v_d)
-        obs = Observation(t, q, dq, qm, dqm, terms, x_ref, dx_ref, p_d, v_d)  # type: ignore[arg-type]
+        obs = Observation(t, seen[:, :n], seen[:, n : 2 * n], seen[:, 2 * n : 3 * n],  # type: ignore[arg-type]
+                          seen[:, 3 * n :], terms, x_ref, dx_ref, p_d, v_d)
         tau, dz = self.law(obs, x[:, b:])
-        ddq, ddqm = link_motor_accelerations(self.joints, self.jm, self.coupling, terms,  # type: ignore[arg-type]
-                                             x[:, :a], tau)
+        plant_terms = terms if self.true_terms is None else self.true_terms(q, dq)
+        link: np.ndarray | float = 0.0
+        if self.limited or self.pushed:
+            tau, link = tau.copy(), np.zeros_like(tau)
+            for r, p in self.perturbed:
+                tau[r] = p.apply(tau[r])
+                link[r] = p.link_torque(float(t[r]), plant_terms.J[r])
+        ddq, ddqm = link_motor_accelerations(self.joints, self.jm, self.coupling, plant_terms,  # type: ignore[arg-type]
+                                             x[:, :a], tau, link)
         return np.concatenate([dq, ddq, dqm, ddqm, dx_ref, dz], axis=1)
 
 
@@ -481,7 +507,9 @@ class _State:
         keep = mask.tolist()
         self.prepared = [p for p, k in zip(self.prepared, keep, strict=True) if k]
         if self.prepared:
-            self.evaluate = _Evaluator(self.prepared, self.evaluate.terms.subset(keep))
+            true = self.evaluate.true_terms
+            self.evaluate = _Evaluator(self.prepared, self.evaluate.terms.subset(keep),
+                                       None if true is None else true.subset(keep))
 
 
 def _integrate_group(members: Sequence[tuple[int, _Prepared]], runs: Sequence[Run],

@@ -108,12 +108,13 @@ class SampledRun(Protocol):
         """End-effector position [m], (N, m)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Metrics(Mapping[str, Any]):
     """Scalar summary of one run (all lengths in m, torques in N·m, times in s).
 
     A read-only mapping of the names of ``metrics.json`` (:meth:`to_dict`):
-    ``metrics["overshoot_m"]`` is ``metrics.overshoot_m``.
+    ``metrics["overshoot_m"]`` is ``metrics.overshoot_m``, and metrics equal a mapping
+    (another run's, or the dict of a ``metrics.json``) with the same items.
 
     Attributes:
         overshoot_m: largest corner overshoot (None for paths without corners).

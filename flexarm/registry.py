@@ -79,7 +79,7 @@ class Registry(Generic[T]):
                 raise self.error(f"the {self.what} plugin {point.name!r} ({point.value}) is "
                                  f"not a class")
             own = cls.__dict__.get("name")
-            if own != point.name:
+            if isinstance(own, str) and own and own != point.name:
                 raise self.error(
                     f"the {self.what} plugin {point.name!r} ({point.value}) is named "
                     f"{own!r} in its class: the entry point's name and the class's name "

@@ -48,7 +48,7 @@ class SimulationResult:
         method_reason: why that method: ``"controller"`` (the law's declared
             ``integration_method``), ``"run"`` (asked for by the run), ``"batch"`` (a run
             integrated in a batch), or the switch a batch made (``"stiff at t = … s"``,
-            ``"step collapse at t = … s"``, ``"perturbations"``).
+            ``"step collapse at t = … s"``).
         plant: the plant that was simulated (its arm draws the animation), or None.
         trajectory: the desired path (:meth:`metrics` measures against it), or None.
         perturbations: with noise, disturbances or actuator limits

@@ -41,7 +41,7 @@ SMALL: list[tuple[str, str, str]] = [
 #: Shell commands not run (matched against each command of a ``&&`` chain).
 NOT_RUN: list[tuple[str, str]] = [
     (r"^(\S*/)?python3? -m venv\b", "makes the environment: .ci/run and test_packaging do"),
-    (r"^(\S*/)?pip install\b", "installs would change the environment under test: .ci/run "
+    (r"\bpip[x3]? install\b", "installs would change the environment under test: .ci/run "
      "runs the README's installs in order, test_packaging installs the wheel"),
     (r"-m pytest\b", "the test command itself: .ci/run runs it"),
 ]
@@ -94,11 +94,13 @@ def shell_script(text: str, port: int) -> tuple[str, list[str]]:
     """
     lines, skipped = [], []
     for raw in re.sub(r"\\\n\s*", " ", text).splitlines():
-        command = small(re.sub(r"\s+#.*$", "", raw).strip())
+        command = re.sub(r"\s+#.*$", "", raw).strip()
         if not command or command.startswith("#"):
             continue
+        if re.search(r"[|;]|\|\|", command):
+            raise ValueError(f"a doc example with a pipe or ';' needs a rule here: {command}")
         kept = []
-        for part in (p.strip() for p in command.split("&&")):
+        for part in (small(p.strip()) for p in command.split("&&")):
             why = next((w for pattern, w in NOT_RUN if re.search(pattern, part)), None)
             if why is None:
                 kept.append(part)
@@ -107,9 +109,9 @@ def shell_script(text: str, port: int) -> tuple[str, list[str]]:
         if not kept:
             continue
         command = " && ".join(kept)
-        if command in lines:  # the same command twice once budgets are small
+        if command in lines and "--quick" in command:  # two benchmarks, one once small
             continue
-        command = command.replace("0.0.0.0", "127.0.0.1").replace("HOST", "127.0.0.1")
+        command = re.sub(r"\bHOST\b", "127.0.0.1", command.replace("0.0.0.0", "127.0.0.1"))
         command = command.replace(":8786", f":{port}").replace("--port 8786", f"--port {port}")
         if re.search(r"\bmkdocs serve\b", command):
             command = re.sub(r"mkdocs serve", f"mkdocs serve -a 127.0.0.1:{port}", command)

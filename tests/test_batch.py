@@ -89,6 +89,49 @@ def test_a_run_is_bit_for_bit_the_same_alone_and_in_a_batch_of_64(arm, path):
     assert len({o.steps for o in many[:60]}) > 20
 
 
+def _perturbed(arm, path, seed, k=500.0, controller=None, duration=7.0, noise=True):
+    from flexarm.disturbances import Actuators, Disturbance, SensorNoise
+
+    return Run(FlexibleJointArm(arm, LinearJoints(k, 1.0)),
+               controller or FuzzyAdaptiveController(), path, duration=duration,
+               noise=SensorNoise(seed=seed, bandwidth=10.0, position_rms=2e-3,
+                                 velocity_rms=2e-2) if noise else None,
+               disturbance=Disturbance(force=[0.0, -5.0], force_time=2.5, torque_rms=0.5,
+                                       seed=seed),
+               actuators=Actuators(saturate=True, limit=30.0))
+
+
+def test_perturbed_runs_batch_and_are_bit_for_bit_the_same_alone_and_in_a_batch_of_64(
+        arm, path):
+    """Noise, a force that switches on, a random link torque and torque limits: the run is
+    batched, and equals itself alone, bit for bit, among 63 others with other seeds and
+    stiffnesses (with and without noise, which batch apart)."""
+    runs = [_perturbed(arm, path, s, k=300.0 + 10 * s, noise=s % 2 == 0) for s in range(64)]
+    many = simulate_many(runs, progress=False)
+    assert all(o.ok and o.batched and o.reason == "batch" for o in many)
+    for i in (0, 1, 31, 62, 63):
+        alone = simulate_many([runs[i]], progress=False)[0]
+        _same(alone.result, many[i].result)
+        assert alone.result.perturbations.keys() == many[i].result.perturbations.keys()
+        for key in alone.result.perturbations:
+            np.testing.assert_array_equal(alone.result.perturbations[key],
+                                          many[i].result.perturbations[key], err_msg=key)
+    saturated = many[0].result.perturbations["saturated"]
+    assert 0 < saturated.mean() < 1  # the limits act, part of the time
+    assert "noise_q1" in many[0].result.perturbations
+    assert "noise_q1" not in many[1].result.perturbations
+
+
+def test_a_perturbed_batched_run_agrees_with_simulate_to_the_integration_error(arm, path):
+    """The same equations as simulate's (scipy): at rtol 1e-9 the two agree to 1e-7 m."""
+    run = _perturbed(arm, path, 5, duration=5.0)
+    tight = dict(rtol=1e-9, atol=1e-11)
+    batched = simulate_many([Run(**{**run.__dict__, **tight})], progress=False)[0].result
+    alone = run.simulate(**tight)
+    assert np.abs(batched.position - alone.position).max() < 1e-7
+    np.testing.assert_allclose(batched.tau, alone.tau, atol=1e-5)
+
+
 def test_arms_in_other_planes_batch_apart(arm, path, tmp_path):
     """The note's arm turned to the x-z plane (joints about y) has the same n and m but
     task rows (x, z): its run must not share the x-y arm's Pinocchio pass."""
@@ -431,3 +474,20 @@ def test_stacked_gain_rows_are_the_broadcasts():
     assert got.dtype == want.dtype and got.shape == (4, 2)
     with pytest.raises(ValueError):
         stack_rows([np.array([1.0, 2.0, 3.0])], 2)
+
+
+def test_the_method_and_why_are_named_alike_alone_and_in_a_batch(arm, path):
+    """PD declares LSODA: simulate_many runs it as simulate does and says "controller"; a
+    batched run says "batch" (metrics.json's integration_method and integration_reason)."""
+    from flexarm import PDController
+
+    pd = Run(FlexibleJointArm(arm, LinearJoints(500.0, 1.0)), PDController(), path,
+             duration=2.0)
+    alone = pd.simulate()
+    (batched,) = simulate_many([pd], progress=False)
+    assert (alone.method, alone.method_reason) == ("LSODA", "controller")
+    assert (batched.result.method, batched.result.method_reason) == ("LSODA", "controller")
+    _same(alone, batched.result)
+    fuzzy = simulate_many([_fuzzy(arm, path, 500.0, duration=2.0)], progress=False)[0].result
+    m = fuzzy.metrics()
+    assert (m["integration_method"], m["integration_reason"]) == ("RK45", "batch")

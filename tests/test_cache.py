@@ -13,15 +13,18 @@ import flexarm
 
 PACKAGE = Path(flexarm.__file__).parent
 #: Loads the compiled kernel (a first call compiles it or loads it from the cache) and
-#: prints where numba's setting stands afterwards.
+#: prints λ(0), where numba's setting stands afterwards, and the folder numba caches the
+#: kernel in (its dispatcher's cache locator).
 KERNEL = ("from flexarm.fuzzy import note_gain_schedule; from flexarm.fuzzy.engine import "
-          "active_kernel; print(note_gain_schedule().lambdas([0.0], [0.0])[0][0]); "
-          "assert active_kernel() == 'numba'; import numba.core.config as c; "
-          "print(repr(c.CACHE_DIR))")
+          "active_kernel, _kernel_module; print(note_gain_schedule().lambdas([0.0], [0.0])"
+          "[0][0]); assert active_kernel() == 'numba'; import numba.core.config as c; "
+          "print(repr(c.CACHE_DIR)); print(_kernel_module().run_scaled._cache._cache_path)")
 
 
-def _numba_files(folder: Path) -> set[Path]:
-    return {p for pattern in ("*.nbi", "*.nbc") for p in folder.rglob(pattern)}
+def _numba_files(folder: Path) -> dict[Path, int]:
+    """The numba cache files under ``folder`` and their modification times [ns]."""
+    return {p: p.stat().st_mtime_ns for pattern in ("*.nbi", "*.nbc")
+            for p in folder.rglob(pattern)}
 
 
 def _kernel(tmp_path, **variables):
@@ -37,15 +40,15 @@ def _kernel(tmp_path, **variables):
 def test_the_kernels_are_cached_in_the_user_cache_folder_not_the_package(tmp_path):
     before = _numba_files(PACKAGE)
     cache = tmp_path / "cache"
-    lam, setting = _kernel(tmp_path, FLEXARM_CACHE_DIR=str(cache))
+    lam, setting, used = _kernel(tmp_path, FLEXARM_CACHE_DIR=str(cache))
+    assert Path(used).parent == cache / "numba"
     assert float(lam) == flexarm.fuzzy.note_gain_schedule().lambdas([0.0], [0.0])[0][0]
     assert setting == "''"  # numba's own setting is restored for other code
     cached = _numba_files(cache / "numba")
     assert {p.suffix for p in cached} == {".nbi", ".nbc"}
-    assert _numba_files(PACKAGE) == before  # nothing new beside the source
-    stamps = {p: p.stat().st_mtime_ns for p in cached}
+    assert _numba_files(PACKAGE) == before  # nothing new or rewritten beside the source
     _kernel(tmp_path, FLEXARM_CACHE_DIR=str(cache))  # a second process loads them
-    assert {p: p.stat().st_mtime_ns for p in _numba_files(cache / "numba")} == stamps
+    assert _numba_files(cache / "numba") == cached
 
 
 def test_the_platform_cache_folder_is_the_default(tmp_path):
@@ -54,8 +57,8 @@ def test_the_platform_cache_folder_is_the_default(tmp_path):
 
 
 def test_numba_cache_dir_of_the_user_is_respected(tmp_path):
-    _, setting = _kernel(tmp_path, NUMBA_CACHE_DIR=str(tmp_path / "mine"),
-                         FLEXARM_CACHE_DIR=str(tmp_path / "flexarm"))
+    _, setting, _ = _kernel(tmp_path, NUMBA_CACHE_DIR=str(tmp_path / "mine"),
+                            FLEXARM_CACHE_DIR=str(tmp_path / "flexarm"))
     assert setting == repr(str(tmp_path / "mine"))
     assert _numba_files(tmp_path / "mine") and not (tmp_path / "flexarm").exists()
 
@@ -64,5 +67,7 @@ def test_a_cache_folder_that_cannot_be_made_falls_back_to_a_temporary_one(tmp_pa
     blocker = tmp_path / "a-file"
     blocker.write_text("")
     before = _numba_files(PACKAGE)
-    _kernel(tmp_path, FLEXARM_CACHE_DIR=str(blocker / "cache"))  # below a file: no mkdir
+    _, _, used = _kernel(tmp_path, FLEXARM_CACHE_DIR=str(blocker / "cache"))  # no mkdir
+    assert Path(used).parent.name.startswith("flexarm-numba-")  # a temporary folder
+    assert not Path(used).parent.exists()  # removed at exit
     assert _numba_files(PACKAGE) == before

@@ -47,7 +47,9 @@ def test_unguarded_calls_are_refused(tmp_path, body):
             "    print('passed')\n",
     CHECK + "import threading\nt = threading.Thread(target=check_main_guard)\nt.start()\n"
             "t.join()\nprint('passed')\n",  # another thread: not the script's top level
-], ids=["guarded", "guarded-reversed", "else-of-not-main", "thread"])
+    CHECK + "import sys\nif __name__ == '__main__' and len(sys.argv) > 0:\n"
+            "    check_main_guard()\n    print('passed')\n",
+], ids=["guarded", "guarded-reversed", "else-of-not-main", "thread", "guard-and"])
 def test_guarded_calls_pass(tmp_path, body):
     proc = _script(tmp_path, body)
     assert proc.returncode == 0 and proc.stdout.strip() == "passed", proc
@@ -79,3 +81,24 @@ def test_an_unguarded_sweep_is_refused_before_it_writes(tmp_path):
         """)
     _refused(proc)
     assert not (tmp_path / "runs").exists()
+
+
+def test_python_m_of_a_package_main_passes(tmp_path):
+    """``python -m pkg`` runs ``pkg/__main__.py``, which spawn never runs again (as
+    ``python -m flexarm sweep ...`` does): no guard is needed there."""
+    package = tmp_path / "pkg"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "__main__.py").write_text(CHECK + "check_main_guard()\nprint('passed')\n")
+    proc = subprocess.run([sys.executable, "-m", "pkg"], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0 and proc.stdout.strip() == "passed", proc
+
+
+def test_a_line_typed_at_the_prompt_of_python_i_passes(tmp_path):
+    """After ``python -i script.py`` a call typed at the prompt is not the script's."""
+    (tmp_path / "script.py").write_text("x = 1\n")
+    proc = subprocess.run([sys.executable, "-i", str(tmp_path / "script.py")], cwd=tmp_path,
+                          input=CHECK + "check_main_guard(); print('passed')\n",
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0 and "passed" in proc.stdout, proc

@@ -2,4 +2,5 @@
 
 from flexarm.cli.commands import console
 
-console()
+if __name__ == "__main__":
+    console()

@@ -1,6 +1,6 @@
 """Self-contained HTML animations of a run: the arm moving along its path, in meshcat.
 
-:func:`write_html` turns a :class:`~flexarm.simulate.SimulationResult` into one HTML file
+:func:`write_html` turns a :class:`~flexarm.result.SimulationResult` into one HTML file
 that opens offline in any browser and plays with meshcat's animation controls (play,
 pause, reset, time scrubber, playback rate). The scene shows
 

@@ -5,7 +5,7 @@ Membership sets (Figs. 2-4), the adaptation surface and curve (Figs. 5-6), paths
 
 Figures are :class:`matplotlib.figure.Figure` objects made without pyplot: no backend is
 chosen, no global figure list grows, nothing needs a display, and a notebook's own backend
-is left alone (``SimulationResult.plot`` returns :func:`tracking_figure`, which Jupyter
+is left alone (``flexarm.plot`` returns :func:`tracking_figure`, which Jupyter
 shows inline). Every figure file is written atomically.
 """
 

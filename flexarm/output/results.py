@@ -171,7 +171,7 @@ def timeseries_columns(result: SimulationResult) -> dict[str, np.ndarray]:
     ``t``; ``q1..``, ``dq1..``, ``qm1..``, ``dqm1..``, ``tau1..``; the output ``x, y, vx,
     vy`` (task names); the reference-model output ``x_ref, .., vx_ref, ..``; the desired
     ``x_d, y_d``; then the controller's logged quantities; then, for a run with noise,
-    disturbances or limits, its :attr:`~flexarm.simulate.SimulationResult.perturbations`
+    disturbances or limits, its :attr:`~flexarm.result.SimulationResult.perturbations`
     (``tau_cmd1..``, ``saturated``, ``noise_q1..``).
     """
     cols: dict[str, np.ndarray] = {"t": result.t}

@@ -193,14 +193,19 @@ def _guarded_lines(tree: ast.Module) -> list[tuple[int, int]]:
     """
     main = {ast.dump(ast.Name("__name__", ast.Load())), ast.dump(ast.Constant("__main__"))}
     ranges = []
+    def is_main(test: ast.expr, op: type) -> bool:
+        """``test`` is ``__name__ op "__main__"``, alone or as a term of an ``and``."""
+        if isinstance(test, ast.BoolOp) and isinstance(test.op, ast.And) and op is ast.Eq:
+            return any(is_main(value, op) for value in test.values)
+        return (isinstance(test, ast.Compare) and len(test.ops) == 1
+                and isinstance(test.ops[0], op)
+                and {ast.dump(test.left), ast.dump(test.comparators[0])} == main)
+
     for node in ast.walk(tree):
-        test = getattr(node, "test", None)
-        if not (isinstance(node, ast.If) and isinstance(test, ast.Compare)
-                and len(test.ops) == 1
-                and {ast.dump(test.left), ast.dump(test.comparators[0])} == main):
+        if not isinstance(node, ast.If):
             continue
-        branch = node.body if isinstance(test.ops[0], ast.Eq) else \
-            node.orelse if isinstance(test.ops[0], ast.NotEq) else []
+        branch = node.body if is_main(node.test, ast.Eq) else \
+            node.orelse if is_main(node.test, ast.NotEq) else []
         if branch:
             ranges.append((branch[0].lineno, branch[-1].end_lineno or branch[-1].lineno))
     return ranges
@@ -214,7 +219,9 @@ def check_main_guard() -> None:
     ``if __name__ == "__main__":`` then starts clusters from its workers, and the user sees
     Dask's "Nanny failed to start" (and a folder "in use"), neither naming the cause. Read
     from the script's source (its syntax tree) and the caller's line in it; anything else
-    (a notebook, ``python -c``, a guarded script, the "fork" method) passes.
+    (a notebook, ``python -c``, ``python -m PACKAGE`` whose ``__main__`` spawn does not
+    run again, a line typed at ``python -i``'s prompt, a guarded script, the "fork"
+    method) passes.
 
     Raises:
         SystemExit: (2) after one ``error:`` line on stderr that names the guard.
@@ -223,12 +230,16 @@ def check_main_guard() -> None:
 
     main = sys.modules.get("__main__")
     path = getattr(main, "__file__", None)
+    spec = getattr(getattr(main, "__spec__", None), "name", "") or ""
     if main is None or not path or \
             dask.config.get("distributed.worker.multiprocessing-method", "spawn") == "fork":
         return
+    if spec == "__main__" or spec.endswith(".__main__"):  # python -m pkg: spawn skips it
+        return
     frame: FrameType | None = sys._getframe(1)
     while frame is not None and not (frame.f_globals is vars(main)
-                                     and frame.f_code.co_name == "<module>"):
+                                     and frame.f_code.co_name == "<module>"
+                                     and Path(frame.f_code.co_filename) == Path(path)):
         frame = frame.f_back
     if frame is None:  # called from another thread, or not from the script's top level
         return

@@ -68,8 +68,8 @@ class Scales:
     Attributes:
         task_inertia_kg: Λ̄ = tr Λ / m at the start configuration [kg].
         joint_inertia_kgm2: M̄ = tr(M + J_m) / n at the start configuration [kg·m²].
-        stiffness: k per joint [N·m/rad] (the joint model's ``stiffness``; for the
-            nonlinear model its large-load k1).
+        stiffness: k per joint [N·m/rad] (the joint model's ``nominal_stiffness()``;
+            for the nonlinear model its large-load k1).
         motor_inertia: J_m per joint [kg·m²].
         elastic_frequency: ω_f = min_i √(k_i / J_m,i) [rad/s].
         path_size_m: L, the largest extent of the path along a task axis [m] (a

@@ -154,7 +154,7 @@ def test_ipython_displays_a_result_as_its_table_and_animation():
 
 def test_metrics_are_a_mapping_of_the_metrics_json_names(run):
     m = run.metrics()
-    assert dict(m) == m.to_dict() and m["overshoot_m"] == m.overshoot_m
+    assert dict(m) == m.to_dict() and m == m.to_dict() and m["overshoot_m"] == m.overshoot_m
     assert m["integration_method"] == run.method == "RK45"
     assert m["integration_reason"] == "controller"  # the law's declared method
     with pytest.raises(KeyError):
