@@ -61,7 +61,14 @@ import numpy as np
 
 from flexarm.arm import Arm
 from flexarm.controllers.base import Controller, Observation
-from flexarm.disturbances import Actuators, Disturbance, SensorNoise
+from flexarm.disturbances import (
+    Actuators,
+    BoundPerturbations,
+    Disturbance,
+    Multisine,
+    SensorNoise,
+    smooth_saturation,
+)
 from flexarm.errors import EvaluationBudgetError, FlexarmError, SimulationError
 from flexarm.ik import SINGULARITY_MARGIN, check_reachable
 from flexarm.plant import FlexibleJointArm, link_motor_accelerations
@@ -328,16 +335,11 @@ class _Evaluator:
         self.arms = [loop.plant.arm for loop in loops]
         #: Pinocchio's pass of every row, each with its own Data (given: kept rows' ones)
         self.terms = TermsPass(self.arms) if terms is None else terms
-        #: the rows' noise, disturbances and limits (:class:`BoundPerturbations`)
-        self.perturbed = [(r, loop.perturbations) for r, loop in enumerate(loops)
-                          if loop.perturbations is not None]
-        self.limited = any(p.limit is not None for _, p in self.perturbed)
-        self.pushed = any(p.disturbance is not None or p.torque is not None
-                          for _, p in self.perturbed)
+        #: the rows' noise, disturbances and limits, evaluated for all rows at once
+        self.perturbations = _Perturbations([loop.perturbations for loop in loops])
         #: with noise (a batch has noise on every row or none, :func:`_group_key`), the
         #: controller's terms are at the measured state and the plant's at the true one
-        noisy = any(p.noise is not None for _, p in self.perturbed)
-        self.true_terms = (None if not noisy else
+        self.true_terms = (None if self.perturbations.noise is None else
                            TermsPass(self.arms) if true_terms is None else true_terms)
         self.joints = _stack([loop.plant.joints for loop in loops])
         self.jm = np.array([loop.plant._jm for loop in loops])
@@ -377,11 +379,8 @@ class _Evaluator:
         n, a = self.n, self.n_plant
         b = a + self.n_ref
         q, dq, dqm = x[:, :n], x[:, n : 2 * n], x[:, 3 * n : a]
-        seen = x[:, :a]
-        if self.true_terms is not None:
-            seen = seen.copy()
-            for r, p in self.perturbed:
-                seen[r] = p.measure(float(t[r]), x[r, :a])
+        perturbations = self.perturbations
+        seen = x[:, :a] if perturbations.noise is None else perturbations.measure(t, x[:, :a])
         terms = self.terms(seen[:, :n], seen[:, n : 2 * n])
         p_d, v_d = self.trajectory(t)
         x_ref = x[:, a:b]
@@ -390,15 +389,81 @@ class _Evaluator:
                           seen[:, 3 * n :], terms, x_ref, dx_ref, p_d, v_d)
         tau, dz = self.law(obs, x[:, b:])
         plant_terms = terms if self.true_terms is None else self.true_terms(q, dq)
-        link: np.ndarray | float = 0.0
-        if self.limited or self.pushed:
-            tau, link = tau.copy(), np.zeros_like(tau)
-            for r, p in self.perturbed:
-                tau[r] = p.apply(tau[r])
-                link[r] = p.link_torque(float(t[r]), plant_terms.J[r])
         ddq, ddqm = link_motor_accelerations(self.joints, self.jm, self.coupling, plant_terms,  # type: ignore[arg-type]
-                                             x[:, :a], tau, link)
+                                             x[:, :a], perturbations.apply(tau),
+                                             perturbations.link_torque(t, plant_terms.J))
         return np.concatenate([dq, ddq, dqm, ddqm, dx_ref, dz], axis=1)
+
+
+class _Perturbations:
+    """The noise, disturbances and limits of a batch's rows, evaluated for all at once.
+
+    The element-wise arithmetic of :class:`~flexarm.disturbances.BoundPerturbations` on
+    stacked rows: the multisines' amplitudes, frequencies and phases stacked per row (one
+    ``sin`` over all, summed along each row's own sines, as a row alone sums them), the
+    saturation on the limited rows, Jᵀ F row by row where the force is on. A row's values
+    are those of its run alone, bit for bit (tests/test_batch.py).
+    """
+
+    def __init__(self, rows: Sequence[BoundPerturbations | None]) -> None:
+        def signals(pick: Callable[[BoundPerturbations], Multisine | None]
+                    ) -> tuple[np.ndarray, tuple[np.ndarray, ...]] | None:
+            found = [(r, pick(p)) for r, p in enumerate(rows) if p is not None]
+            found = [(r, s) for r, s in found if s is not None]
+            if not found:
+                return None
+            index = np.array([r for r, _ in found])
+            return index, tuple(np.stack([getattr(s, f) for _, s in found])
+                                for f in ("_amplitude", "_omega", "_phase"))
+
+        self.noise = signals(lambda p: p.noise)
+        self.torque = signals(lambda p: p.torque)
+        limited = [(r, p) for r, p in enumerate(rows) if p is not None and p.limit is not None]
+        self.limited = np.array([r for r, _ in limited], dtype=int)
+        self.limit = np.array([p.limit for _, p in limited], dtype=float)
+        self.knee = np.array([[p.knee] for _, p in limited], dtype=float)
+        pushed = [(r, p) for r, p in enumerate(rows) if p is not None and p.disturbance]
+        self.forces = [(r, p.force) for r, p in pushed]
+        #: each force's row, switch-on time and duration (0: a step), as force_at reads them
+        self.switches = np.array([(r, p.disturbance.force_time, p.disturbance.force_duration)
+                                  for r, p in pushed if p.disturbance is not None],
+                                 dtype=float).reshape(len(pushed), 3)
+
+    @staticmethod
+    def _signal(stacked: tuple[np.ndarray, tuple[np.ndarray, ...]], t: np.ndarray
+                ) -> np.ndarray:
+        """Multisine ``__call__`` of every stacked row at its own time, (rows, C)."""
+        index, (amplitude, omega, phase) = stacked
+        return (amplitude * np.sin(omega * t[index, None, None] + phase)).sum(axis=2)
+
+    def measure(self, t: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """What the controllers see, x + n(t), (N, 4n): every row has noise here."""
+        assert self.noise is not None
+        return x + self._signal(self.noise, t)
+
+    def apply(self, tau: np.ndarray) -> np.ndarray:
+        """The applied torques of the commands tau (N, n)."""
+        if not self.limited.size:
+            return tau
+        tau = tau.copy()
+        tau[self.limited] = smooth_saturation(tau[self.limited], self.limit, self.knee)
+        return tau
+
+    def link_torque(self, t: np.ndarray, J: np.ndarray) -> np.ndarray | float:
+        """The external link torques at t (N, n): Jᵀ F where the force is on, + n(t)."""
+        if not self.forces and self.torque is None:
+            return 0.0
+        out = np.zeros((t.size, J.shape[2]))
+        if self.forces:  # Disturbance.force_at of every row: on at the switch-on time
+            at = t[self.switches[:, 0].astype(int)]
+            start, length = self.switches[:, 1], self.switches[:, 2]
+            on = (at >= start) & ((length == 0) | (at < start + length))
+            for (r, force), active in zip(self.forces, on.tolist(), strict=True):
+                if active:
+                    out[r] = J[r].T @ force
+        if self.torque is not None:
+            out[self.torque[0]] += self._signal(self.torque, t)
+        return out
 
 
 def _same_trajectory(a: Any, b: Any) -> bool:

@@ -286,7 +286,7 @@ class Actuators:
         return effort.copy()
 
 
-def smooth_saturation(u: np.ndarray, limit: np.ndarray, knee: float) -> np.ndarray:
+def smooth_saturation(u: np.ndarray, limit: np.ndarray, knee: float | np.ndarray) -> np.ndarray:
     """The applied torque of a command u under the limit τ_max with a rounded knee.
 
     With a = (1 − knee) τ_max and w = knee τ_max::
