@@ -198,8 +198,9 @@ def simulate_many(
     """Simulate many runs, integrating the compatible ones together (module docstring).
 
     Runs are batched when they have the same kind of controller (class and state size),
-    joint model (class and switches), reference-model form, number of joints and task
-    dimension; other runs form other batches. Each batched run's result is what it would
+    joint model (class and switches), reference-model form, number of joints, task rows
+    and motor coupling, and either all have sensor noise or none has (disturbances and
+    limits mix freely); other runs form other batches. Each batched run's result is what it would
     be alone in a batch, bit for bit, and agrees with :func:`~flexarm.simulate.simulate`
     to the integration error.
 

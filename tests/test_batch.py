@@ -89,16 +89,18 @@ def test_a_run_is_bit_for_bit_the_same_alone_and_in_a_batch_of_64(arm, path):
     assert len({o.steps for o in many[:60]}) > 20
 
 
-def _perturbed(arm, path, seed, k=500.0, controller=None, duration=7.0, noise=True):
+def _perturbed(arm, path, seed, k=500.0, controller=None, duration=7.0, noise=True,
+               limits=True, force=True, pulse=0.0, torque=True):
     from flexarm.disturbances import Actuators, Disturbance, SensorNoise
 
     return Run(FlexibleJointArm(arm, LinearJoints(k, 1.0)),
                controller or FuzzyAdaptiveController(), path, duration=duration,
                noise=SensorNoise(seed=seed, bandwidth=10.0, position_rms=2e-3,
                                  velocity_rms=2e-2) if noise else None,
-               disturbance=Disturbance(force=[0.0, -5.0], force_time=2.5, torque_rms=0.5,
-                                       seed=seed),
-               actuators=Actuators(saturate=True, limit=30.0))
+               disturbance=Disturbance(force=[0.0, -5.0] if force else [0.0, 0.0],
+                                       force_time=2.5, force_duration=pulse,
+                                       torque_rms=0.5 if torque else 0.0, seed=seed),
+               actuators=Actuators(saturate=True, limit=30.0) if limits else None)
 
 
 def test_perturbed_runs_batch_and_are_bit_for_bit_the_same_alone_and_in_a_batch_of_64(
@@ -106,10 +108,13 @@ def test_perturbed_runs_batch_and_are_bit_for_bit_the_same_alone_and_in_a_batch_
     """Noise, a force that switches on, a random link torque and torque limits: the run is
     batched, and equals itself alone, bit for bit, among 63 others with other seeds and
     stiffnesses (with and without noise, which batch apart)."""
-    runs = [_perturbed(arm, path, s, k=300.0 + 10 * s, noise=s % 2 == 0) for s in range(64)]
+    runs = [_perturbed(arm, path, s, k=300.0 + 10 * s, noise=s % 2 == 0, limits=s % 3 != 1,
+                       force=s % 5 != 2, pulse=1.0 if s % 4 == 1 else 0.0, torque=s % 7 != 3)
+            for s in range(60)]
+    runs += [_fuzzy(arm, path, 300.0 + 10 * s) for s in range(4)]  # none among them
     many = simulate_many(runs, progress=False)
     assert all(o.ok and o.batched and o.reason == "batch" for o in many)
-    for i in (0, 1, 31, 62, 63):
+    for i in (0, 1, 2, 3, 4, 5, 10, 31, 59, 62, 63):
         alone = simulate_many([runs[i]], progress=False)[0]
         _same(alone.result, many[i].result)
         assert alone.result.perturbations.keys() == many[i].result.perturbations.keys()
@@ -120,6 +125,8 @@ def test_perturbed_runs_batch_and_are_bit_for_bit_the_same_alone_and_in_a_batch_
     assert 0 < saturated.mean() < 1  # the limits act, part of the time
     assert "noise_q1" in many[0].result.perturbations
     assert "noise_q1" not in many[1].result.perturbations
+    assert "saturated" not in many[1].result.perturbations  # s = 1: no limits
+    assert dict(many[63].result.perturbations) == {}
 
 
 def test_a_perturbed_batched_run_agrees_with_simulate_to_the_integration_error(arm, path):
