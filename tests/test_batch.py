@@ -230,6 +230,18 @@ def test_a_run_that_raises_fails_alone(arm, path):
     assert "rtol must be > 0" in str(bad_input.error)
 
 
+def test_a_perturbed_run_that_raises_fails_alone(arm, path):
+    """The row-by-row fallback of a batch evaluation that raised keeps every row's noise,
+    force and limits: the other perturbed runs are unchanged, bit for bit."""
+    runs = [_perturbed(arm, path, s, controller=_Fragile(fail_after=0.5 if s == 1 else 1e9),
+                       duration=2.0) for s in range(3)]
+    ok0, broken, ok2 = simulate_many(runs, progress=False)
+    assert isinstance(broken.error, ControllerError) and "gave up" in str(broken.error)
+    for run, outcome in ((runs[0], ok0), (runs[2], ok2)):
+        assert outcome.ok and outcome.batched
+        _same(outcome.result, simulate_many([run], progress=False)[0].result)
+
+
 def test_progress_bar_and_order(arm, path, capsys):
     runs = [_fuzzy(arm, path, k, duration=1.0) for k in (900.0, 400.0)]
     out = simulate_many(runs, progress=True)
