@@ -251,8 +251,7 @@ def _nearest(points: np.ndarray, p: np.ndarray) -> np.ndarray:
     same squares summed in the same order, then √; held by a test), whatever the tree's
     shape. The tree splits at the sliding midpoint without shrinking its boxes to the data
     (``balanced_tree=False, compact_nodes=False``): on a run's samples, which lie along a
-    path, building and querying it takes 0.22 ms for a 20 s run against 0.55 ms with the
-    default median splits and compact boxes (0.48 against 0.73 ms for 60 s; measured).
+    path, that is the faster tree (docs/performance.md, "The nearest samples").
     """
     from scipy.spatial import cKDTree  # imported where used: it is not light
 

@@ -98,10 +98,9 @@ def console() -> NoReturn:
     ``flexarm simulate`` and ``flexarm animate`` exit without the interpreter's teardown
     (``os._exit`` once standard output and error are flushed): their files are written
     and closed inside the command, they leave no thread, connection or temporary file
-    for exit time, and the teardown of the modules they import took 0.2 s of the
-    command's ~2 s (numba's LLVM ~0.07 s, matplotlib ~0.06 s, scipy ~0.05 s; measured,
-    docs/performance.md). Every other command exits as usual: Dask, Optuna and SQLite
-    have work to do at exit.
+    for exit time, and the teardown of the modules they import is a tenth of the
+    command's time (docs/performance.md, "No teardown after the output"). Every other
+    command exits as usual: Dask, Optuna and SQLite have work to do at exit.
     """
     code, args = _command(None)
     if getattr(args, "exits_at_once", False):

@@ -36,13 +36,10 @@ TIMESERIES_FOLDER = "timeseries"
 _POLL_S = 0.05  # how often the client looks for finished runs [s]
 _RUNNING_POLL_S = 0.5  # how often it asks the scheduler what is running [s]
 _KEY_PREFIX = "flexarm-runs-"
-#: The largest chunk of runs one task integrates together. Measured on the 20 s nominal
-#: fuzzy runs of a stiffness sweep (docs/performance.md), CPU time per run: 28.3 ms in
-#: chunks of 50, 28.4 of 64, 26.2 of 100, 26.0 of 128, 26.3 of 200 (one at a time,
-#: simulate: ~190 ms): the batch pays a fixed cost per step attempt and per right-hand
-#: side (~50 array operations each) that a larger chunk shares, and its last runs are
-#: integrated in a thinning batch. Beyond 128 nothing is gained, a kill loses more runs
-#: and the last chunks balance worse over the workers.
+#: The largest chunk of runs one task integrates together: a larger chunk shares the
+#: batch's fixed cost per step attempt and per right-hand side, but beyond 128 nothing
+#: is gained (measured: docs/performance.md, "Chunk size"), a kill loses more runs and the
+#: last chunks balance worse over the workers.
 MAX_CHUNK = 128
 
 
