@@ -409,8 +409,8 @@ class _Perturbations:
     def __init__(self, rows: Sequence[BoundPerturbations | None]) -> None:
         def signals(pick: Callable[[BoundPerturbations], Multisine | None]
                     ) -> tuple[np.ndarray, tuple[np.ndarray, ...]] | None:
-            found = [(r, pick(p)) for r, p in enumerate(rows) if p is not None]
-            found = [(r, s) for r, s in found if s is not None]
+            found = [(r, s) for r, s in ((r, pick(p)) for r, p in enumerate(rows)
+                                         if p is not None) if s is not None]
             if not found:
                 return None
             index = np.array([r for r, _ in found])
@@ -423,11 +423,11 @@ class _Perturbations:
         self.limited = np.array([r for r, _ in limited], dtype=int)
         self.limit = np.array([p.limit for _, p in limited], dtype=float)
         self.knee = np.array([[p.knee] for _, p in limited], dtype=float)
-        pushed = [(r, p) for r, p in enumerate(rows) if p is not None and p.disturbance]
-        self.forces = [(r, p.force) for r, p in pushed]
+        pushed = [(r, p.force, p.disturbance) for r, p in enumerate(rows)
+                  if p is not None and p.disturbance is not None]
+        self.forces = [(r, force) for r, force, _ in pushed]
         #: each force's row, switch-on time and duration (0: a step), as force_at reads them
-        self.switches = np.array([(r, p.disturbance.force_time, p.disturbance.force_duration)
-                                  for r, p in pushed if p.disturbance is not None],
+        self.switches = np.array([(r, d.force_time, d.force_duration) for r, _, d in pushed],
                                  dtype=float).reshape(len(pushed), 3)
 
     @staticmethod

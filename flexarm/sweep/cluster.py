@@ -192,7 +192,7 @@ def _guarded_lines(tree: ast.Module) -> list[tuple[int, int]]:
     The body of ``if __name__ == "__main__":`` (either way round), the ``else`` of ``!=``.
     """
     main = {ast.dump(ast.Name("__name__", ast.Load())), ast.dump(ast.Constant("__main__"))}
-    ranges = []
+
     def is_main(test: ast.expr, op: type) -> bool:
         """``test`` is ``__name__ op "__main__"``, alone or as a term of an ``and``."""
         if isinstance(test, ast.BoolOp) and isinstance(test.op, ast.And) and op is ast.Eq:
@@ -201,6 +201,7 @@ def _guarded_lines(tree: ast.Module) -> list[tuple[int, int]]:
                 and isinstance(test.ops[0], op)
                 and {ast.dump(test.left), ast.dump(test.comparators[0])} == main)
 
+    ranges = []
     for node in ast.walk(tree):
         if not isinstance(node, ast.If):
             continue
