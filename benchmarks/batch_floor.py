@@ -9,7 +9,7 @@ of 20 s, k = 100..1000 N·m/rad, one chunk of 100 on one core) cannot cost less 
     evaluations per run x (Pinocchio + kernel per row)
     + output samples per run x (Pinocchio's kinematics + kernel per row)
     + the fixed per-run costs (the scenario rebuilt from its payload, the run's setup
-    (``simulate._prepare``), its metrics and the outcome's JSON),
+    (``simulate.prepare``), its metrics and the outcome's JSON),
 
 whatever Python does around those calls. This script measures each term (CPU time,
 ``time.process_time``, best of several repeats), the batched and single runs back to back
@@ -98,7 +98,7 @@ def measure(repeats: int) -> dict[str, Any]:
     worker.execute_run(tasks[0])
     # the fixed per-run costs, inside one chunk: all of execute_runs but simulate_many,
     # and the runs' setup inside it
-    spent = {"simulate_many": 0.0, "_prepare": 0.0}
+    spent = {"simulate_many": 0.0, "prepare": 0.0}
 
     def timed(module: Any, name: str) -> Any:
         original = getattr(module, name)
@@ -121,7 +121,7 @@ def measure(repeats: int) -> dict[str, Any]:
         setattr(batch, name, original)
     evaluations = float(np.mean([json.loads(o["metrics"])["rhs_evaluations"]
                                  for o in outcomes]))
-    fixed = (whole - spent["simulate_many"] + spent["_prepare"]) / len(tasks)
+    fixed = (whole - spent["simulate_many"] + spent["prepare"]) / len(tasks)
     batched, single = [], []
     for _ in range(repeats):  # back to back
         clock = time.process_time()

@@ -75,18 +75,20 @@ def bench_rhs(quick: bool) -> dict[str, Any]:
     """
     import pinocchio as pin
 
-    from flexarm.simulate import _ClosedLoop
+    from flexarm.controllers.base import observation_row
+    from flexarm.loop import Blocks, ClosedLoop
 
     plant = nominal_plant()
     run = simulate(plant, FuzzyAdaptiveController(), square(), duration=8.0)
     controller = FuzzyAdaptiveController().bind(plant, square())
-    # min_step 0: the step-size test stays off while rhs is timed at one instant
-    loop = _ClosedLoop(plant, controller, square(), ReferenceModel(), min_step=0.0)
+    loop = ClosedLoop([Blocks(plant, controller, square(), ReferenceModel())])  # N = 1
     i = 700
     x = np.concatenate([run.q[i], run.dq[i], run.qm[i], run.dqm[i], run.y_ref[i]])
     t = float(run.t[i])
-    x_plant, x_ref, z = x[:8], x[8:12], np.zeros(0)
-    obs = loop.observe(t, x_plant, x_ref)
+    T, X = np.array([t]), x[None]
+    x_plant, z = x[:8], np.zeros(0)
+    obs = observation_row(loop.observation(T, X[:, :8], X[:, 8:12], loop.terms(
+        X[:, :2], X[:, 2:4])), 0)
     tau = controller.torque(obs, z)
     e_pos, e_vel = obs.y_ref[:2] - obs.arm.position, obs.y_ref[2:] - obs.arm.velocity
     arm, q, dq = plant.arm, x_plant[:2], x_plant[2:4]
@@ -96,13 +98,13 @@ def bench_rhs(quick: bool) -> dict[str, Any]:
     def us(f: Any) -> float:
         return min(timeit.repeat(f, number=number, repeat=repeat)) / number * 1e6
 
-    total = us(lambda: loop.rhs(t, x))
+    total = us(lambda: loop.derivative(T, X))
     parts = {
         "dynamics": us(lambda: plant.accelerations(obs.arm, x_plant, tau)),
         "kinematics": us(lambda: arm.terms(q, dq)),
         "fuzzy": us(lambda: controller.schedule.lambdas(e_pos, e_vel)),
         "controller_rest": us(lambda: controller.torque(obs, z)),
-        "reference": us(lambda: loop.reference.derivative(x_ref, *loop.desired(t))),
+        "reference": us(lambda: loop.reference.derivative(X[:, 8:12], *loop.trajectory(T))),
     }
     parts["controller_rest"] -= parts["fuzzy"]
     parts["bookkeeping"] = total - sum(parts.values())
@@ -274,18 +276,19 @@ def bench_many(quick: bool) -> dict[str, Any]:
     """Many runs in one integration (flexarm.batch), side by side with one at a time."""
     import pinocchio as pin
 
-    from flexarm.batch import Run, _Evaluator, simulate_many
-    from flexarm.simulate import _prepare
+    from flexarm.batch import Run, simulate_many
+    from flexarm.loop import Blocks, ClosedLoop
+    from flexarm.settings import SimulationSettings
+    from flexarm.simulate import simulate
     from flexarm.sweep.runner import chunk_size
     from flexarm.sweep.worker import execute_run, execute_runs
 
     # one right-hand side per run inside a batch of 64, against the floor
     arm = load_arm()
     ks = np.linspace(200.0, 1000.0, 64)
-    prepared = [_prepare(FlexibleJointArm(arm, LinearJoints(k, 1.0)), FuzzyAdaptiveController(),
-                         square(), None, None, None, None, None, None, 1e-4, 1e-6, None, 100.0,
-                         1e-6, 1e-2) for k in ks]
-    batch = _Evaluator(prepared)
+    plants = [FlexibleJointArm(arm, LinearJoints(k, 1.0)) for k in ks]
+    batch = ClosedLoop([Blocks(p, FuzzyAdaptiveController().bind(p, square()), square(),
+                               ReferenceModel()) for p in plants])
     reference = simulate(nominal_plant(), FuzzyAdaptiveController(), square(), duration=8.0)
     i = 700
     row = np.concatenate([reference.q[i], reference.dq[i], reference.qm[i], reference.dqm[i],
@@ -297,14 +300,14 @@ def bench_many(quick: bool) -> dict[str, Any]:
     def us_per_run(f: Any) -> float:
         return min(timeit.repeat(f, number=number, repeat=repeat)) / number / 64 * 1e6
 
-    terms = batch(T, X)  # warm
+    terms = batch.derivative(T, X)  # warm
     pins = [(a.model, a._data) for a in batch.arms]
     q, dq = X[:, :2], X[:, 2:4]
     tm = batch.terms(q, dq)
     e_pos, e_vel = X[:, 8:10] - tm.position, X[:, 10:12] - tm.velocity
-    schedule = prepared[0].loop.controller.schedule
+    schedule = batch.blocks[0].controller.schedule
     numbers: dict[str, Any] = {
-        "batch_rhs_us_per_run": us_per_run(lambda: batch(T, X)),
+        "batch_rhs_us_per_run": us_per_run(lambda: batch.derivative(T, X)),
         "batch_floor_pinocchio_us_per_run": us_per_run(
             lambda: [pin.computeAllTerms(m, d, a, b)
                      for (m, d), a, b in zip(pins, q, dq, strict=True)]),
@@ -349,7 +352,8 @@ def bench_many(quick: bool) -> dict[str, Any]:
                                       / numbers["batch_cpu_s_per_run"])
 
     # a run in a batch against the same run alone, and against a tight single run
-    runs = [Run(nominal_plant(k), FuzzyAdaptiveController(), square(), duration=20.0)
+    twenty = SimulationSettings(duration=20.0)
+    runs = [Run(nominal_plant(k), FuzzyAdaptiveController(), square(), twenty)
             for k in np.linspace(100.0, 1000.0, 64)]
     together = simulate_many(runs, progress=False)
     picks = list(range(0, 64, 16 if quick else 7))
@@ -362,7 +366,8 @@ def bench_many(quick: bool) -> dict[str, Any]:
     tight_rtol = 1e-8 if quick else 1e-10
     gap = 0.0
     for j in picks[:: (2 if quick else 3)]:
-        tight = runs[j].simulate(rtol=tight_rtol, atol=tight_rtol / 100, method="DOP853")
+        tight = simulate(runs[j].plant, runs[j].controller, square(), twenty, rtol=tight_rtol,
+                         atol=tight_rtol / 100, method="DOP853")
         result = together[j].result
         assert result is not None
         gap = max(gap, float(np.max(np.linalg.norm(result.position - tight.position, axis=1))))

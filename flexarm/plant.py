@@ -145,12 +145,13 @@ class FlexibleJointArm:
         self.arm = arm
         self.joints = joints.for_joints(arm.nq)
         self.n = arm.nq
-        self._jm = np.asarray(self.joints.motor_inertia, dtype=float)
+        #: J_m [kg·m²] per motor, (n,)
+        self.motor_inertia = np.asarray(self.joints.motor_inertia, dtype=float)
         self._coupling = self.joints.coupling()
         #: (S, S J_m⁻¹, S J_m⁻¹ Sᵀ), constant, or None without coupling
         self.coupling_terms: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         if self._coupling is not None:
-            s_over_jm = self._coupling / self._jm
+            s_over_jm = self._coupling / self.motor_inertia
             self.coupling_terms = (self._coupling, s_over_jm, s_over_jm @ self._coupling.T)
 
     def __repr__(self) -> str:
@@ -182,8 +183,8 @@ class FlexibleJointArm:
             link_torque: an external torque on the links [N·m] (n,), added to the right
                 of Eq. (1) (a disturbance, :mod:`flexarm.disturbances`); default none.
         """
-        return link_motor_accelerations(self.joints, self._jm, self.coupling_terms, terms, x, tau,
-                                        link_torque)
+        return link_motor_accelerations(self.joints, self.motor_inertia, self.coupling_terms,
+                                        terms, x, tau, link_torque)
 
     def derivative(
         self, x: np.ndarray, tau: np.ndarray, terms: ArmTerms | None = None
@@ -210,7 +211,7 @@ class FlexibleJointArm:
         """
         q, dq, qm, dqm = self.split(x)
         M = self.arm.mass_matrix(q)
-        kinetic = 0.5 * dq @ M @ dq + 0.5 * np.sum(self._jm * dqm**2)
+        kinetic = 0.5 * dq @ M @ dq + 0.5 * np.sum(self.motor_inertia * dqm**2)
         if self._coupling is not None:
             kinetic += dq @ self._coupling @ dqm
         potential = self.joints.spring_energy(qm - q) + self.arm.potential_energy(q)

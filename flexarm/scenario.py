@@ -42,7 +42,7 @@ from flexarm.arm import Arm, load_arm, urdf_path
 from flexarm.controllers import CONTROLLERS, Controller
 from flexarm.disturbances import Actuators, Disturbance, SensorNoise
 from flexarm.errors import FlexarmError, ScenarioError, TrajectoryError, UrdfError
-from flexarm.ik import ELBOWS, SINGULARITY_MARGIN
+from flexarm.ik import ELBOWS
 from flexarm.joints import JOINT_MODELS
 from flexarm.parameters import (
     Bound,
@@ -54,13 +54,7 @@ from flexarm.parameters import (
 )
 from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
-from flexarm.simulate import (
-    DEFAULT_ATOL,
-    DEFAULT_MIN_STEP,
-    DEFAULT_RTOL,
-    DEFAULT_SAMPLE_RATE,
-    METHODS,
-)
+from flexarm.settings import METHODS, SimulationSettings
 from flexarm.trajectory import Circle, Plane, Trajectory, square
 from flexarm.urdf.edit import EDITABLE_FIELDS
 
@@ -345,9 +339,9 @@ class Scenario:
             self.build_plant(),
             controller or self.build_controller(),
             trajectory,
+            self.simulation_settings(),
             reference=self.build_reference(),
             progress=progress,
-            **self.simulation_settings(),
             **self.perturbations(),
         )
         return result, evaluate(result, trajectory)
@@ -365,20 +359,12 @@ class Scenario:
                 raise ScenarioError(f"{self._where}: [{name}]: {exc}") from exc
         return out
 
-    def simulation_settings(self) -> dict[str, Any]:
-        """Keyword arguments for :func:`flexarm.simulate.simulate` from ``[simulation]``."""
-        sim = self.section("simulation")
-        return {
-            "duration": sim.get("duration"),
-            "rtol": sim.get("rtol", DEFAULT_RTOL),
-            "atol": sim.get("atol", DEFAULT_ATOL),
-            "method": sim.get("method"),
-            "sample_rate": sim.get("sample_rate", DEFAULT_SAMPLE_RATE),
-            "min_step": sim.get("min_step", DEFAULT_MIN_STEP),
-            "singularity_margin": sim.get("singularity_margin", SINGULARITY_MARGIN),
-            "elbow": sim.get("elbow", "positive"),
-            "max_evaluations": sim.get("max_evaluations"),
-        }
+    def simulation_settings(self) -> SimulationSettings:
+        """The settings of ``[simulation]`` (absent keys: the defaults, written once there)."""
+        try:
+            return SimulationSettings.from_mapping(dict(self.section("simulation")))
+        except FlexarmError as exc:
+            raise ScenarioError(f"{self._where}: [simulation]: {exc}") from exc
 
 
 def builtin_names() -> tuple[str, ...]:

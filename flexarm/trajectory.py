@@ -120,6 +120,29 @@ class Trajectory(Protocol):
         ...
 
 
+class Hold:
+    """A trajectory that stays at one point: the run's start when no trajectory is given."""
+
+    def __init__(self, point: np.ndarray) -> None:
+        self.point = point
+        self.dim = point.size
+        self.duration = 0.0
+        self.breakpoints: tuple[float, ...] = ()
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The point [m] and zero velocity [m/s]."""
+        return self.point, np.zeros_like(self.point)
+
+    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The point and zero velocity at many times, (N, m) each."""
+        shape = (np.size(t), self.dim)
+        return np.broadcast_to(self.point, shape).copy(), np.zeros(shape)
+
+    def path_distance(self, p: np.ndarray) -> np.ndarray:
+        """Distance [m] from each point of p (N, m) to the point."""
+        return np.linalg.norm(np.atleast_2d(p) - self.point, axis=1)
+
+
 @dataclass(frozen=True)
 class Polyline:
     """Constant-speed travel through ``points`` in ``duration`` seconds.

@@ -75,7 +75,7 @@ def test_the_elbow_branch_of_the_start_is_a_setting(nominal):
     np.testing.assert_allclose(nominal.arm.forward_kinematics(neg.q[0]), [6.3, -6.3],
                                atol=1e-9)
     scenario = Scenario({"reference": {"form": "tracking"}, "simulation": {"elbow": "negative"}})
-    assert scenario.simulation_settings()["elbow"] == "negative"
+    assert scenario.simulation_settings().elbow == "negative"
     with pytest.raises(ScenarioError, match=r"simulation.elbow must be one of positive, negative"):
         Scenario({"simulation": {"elbow": "up"}})
     assert load_scenario("nominal").build_reference().form == "standard"

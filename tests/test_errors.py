@@ -100,7 +100,7 @@ def test_scenario_loader_fuzz(data):
             satisfies_constraints(built)
     settings_ = scenario.simulation_settings()
     for key in ("rtol", "atol", "sample_rate"):
-        assert settings_[key] > 0 and math.isfinite(settings_[key])
+        assert getattr(settings_, key) > 0 and math.isfinite(getattr(settings_, key))
     if built_all:
         run_briefly(scenario)
 
@@ -118,7 +118,7 @@ def run_briefly(scenario: Scenario) -> None:
     (trajectory.duration = 0.01, simulation.duration = 2) ended in "unexpected
     ValueError: zero-size array to reduction operation maximum" in the metrics.
     """
-    duration = scenario.simulation_settings()["duration"]
+    duration = scenario.simulation_settings().duration
     if duration is None or duration > FUZZ_RUN_S:
         scenario = scenario.with_values("simulation", duration=FUZZ_RUN_S)
     try:

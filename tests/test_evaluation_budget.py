@@ -18,6 +18,7 @@ from flexarm.errors import (
     SimulationSettingsError,
 )
 from flexarm.scenario import Scenario, load_scenario
+from flexarm.settings import SimulationSettings
 
 #: 2 s of the note's nominal fuzzy run: a few hundred evaluations (measured), ~0.5 s.
 DURATION = 2.0
@@ -81,13 +82,13 @@ def test_the_batch_honours_each_runs_budget_alone(nominal, free):
     exceeds. Only the last fails, with the message simulate() gives; the others are what
     they are alone in a batch, bit for bit."""
     def run(budget):
-        return Run(nominal, FuzzyAdaptiveController(), square(), duration=DURATION,
-                   max_evaluations=budget)
+        return Run(nominal, FuzzyAdaptiveController(), square(),
+                   SimulationSettings(duration=DURATION, max_evaluations=budget))
 
     alone = simulate_many([run(None)])[0]
     assert alone.ok and alone.batched
     used = alone.result.rhs_evaluations
-    assert abs(used - free.rhs_evaluations) <= 12  # the same algorithm as scipy's RK45
+    assert used == free.rhs_evaluations  # simulate() alone is a batch of one
     within, unbudgeted, over = simulate_many([run(used), run(None), run(used - 1)])
     for outcome in (within, unbudgeted):
         assert outcome.ok and outcome.batched
@@ -107,8 +108,8 @@ def _budgeted(budget) -> Scenario:
 
 
 def test_the_scenario_key_reaches_simulate_and_is_checked():
-    assert _budgeted(50).simulation_settings()["max_evaluations"] == 50
-    assert load_scenario("nominal").simulation_settings()["max_evaluations"] is None
+    assert _budgeted(50).simulation_settings().max_evaluations == 50
+    assert load_scenario("nominal").simulation_settings().max_evaluations is None
     with pytest.raises(EvaluationBudgetError, match="max_evaluations = 50 "):
         _budgeted(50).run()
     with pytest.raises(ScenarioError, match=r"simulation.max_evaluations must be > 0"):
@@ -117,7 +118,7 @@ def test_the_scenario_key_reaches_simulate_and_is_checked():
     with pytest.raises(ScenarioError, match=r"simulation.max_evaluations must be a whole "
                                             r"number >= 1, got 1.5"):
         _budgeted(1.5)
-    assert _budgeted(2e5).simulation_settings()["max_evaluations"] == 2e5  # TOML's 2e5
+    assert _budgeted(2e5).simulation_settings().max_evaluations == 2e5  # TOML's 2e5
 
 
 def test_the_sweep_worker_records_a_run_over_budget_as_failed():

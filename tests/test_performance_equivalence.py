@@ -29,7 +29,7 @@ from flexarm import (
     square,
 )
 from flexarm.arm import ArmTerms
-from flexarm.controllers.base import Observation
+from flexarm.controllers.base import Observation, observation_row
 from flexarm.errors import FuzzyError, SimulationError
 from flexarm.fuzzy import (
     Gauss,
@@ -40,8 +40,8 @@ from flexarm.fuzzy import (
     engine,
     note_gain_schedule,
 )
+from flexarm.loop import Blocks, ClosedLoop
 from flexarm.plant import _solve_small
-from flexarm.simulate import _ClosedLoop
 
 NOTE = note_gain_schedule()
 # Both fuzzy implementations read the same tables; they differ by the order of the sums
@@ -243,26 +243,40 @@ def test_arm_terms_own_their_arrays(arm):
 # -- the closed loop: the lean right-hand side against the original one -----------------------
 
 
+def _loop(plant, controller, reference=None):
+    """The closed loop of one run (N = 1) with a bound controller."""
+    return ClosedLoop([Blocks(plant, controller.bind(plant, square()), square(),
+                              reference or ReferenceModel())])
+
+
+def _derivative(loop, t, x):
+    return loop.derivative(np.array([t]), x[None])[0]
+
+
 def _reference_rhs(loop, t, x):
-    """_ClosedLoop.rhs as it was: A x + B u, plant.derivative, three concatenations."""
-    a, b = loop.n_plant, loop.n_plant + loop.n_ref
+    """The single run's right-hand side as it was: A x + B u, plant.derivative, three
+    concatenations, one instant."""
+    blocks = loop.blocks[0]
+    plant, controller = blocks.plant, blocks.controller
+    A, B = blocks.reference.matrices(plant.arm.task.dim)
+    a, b = plant.state_size, plant.state_size + A.shape[0]
     x_plant, x_ref, z = x[:a], x[a:b], x[b:]
-    q, dq, qm, dqm = loop.plant.split(x_plant)
-    p_d, v_d = loop.desired(t)
-    dx_ref = loop.A @ x_ref + loop.B @ np.concatenate([p_d, v_d])
-    obs = Observation(t=t, q=q, dq=dq, qm=qm, dqm=dqm, arm=loop.plant.arm.terms(q, dq),
+    q, dq, qm, dqm = plant.split(x_plant)
+    p_d, v_d = blocks.desired(t)
+    dx_ref = A @ x_ref + B @ np.concatenate([p_d, v_d])
+    obs = Observation(t=t, q=q, dq=dq, qm=qm, dqm=dqm, arm=plant.arm.terms(q, dq),
                       y_ref=x_ref, dy_ref=dx_ref, p_d=p_d, v_d=v_d)
     e = obs.error  # the fuzzy torque as it was, from Observation.error
-    if isinstance(loop.controller, FuzzyAdaptiveController):
-        c, m = loop.controller, e.size // 2
+    if isinstance(controller, FuzzyAdaptiveController):
+        c, m = controller, e.size // 2
         lam_p, lam_d = c.schedule.lambdas(e[:m], e[m:])
         kp = lam_p * c.schedule.output_gains.position
         kd = lam_d * c.schedule.output_gains.velocity
         tau = obs.arm.J.T @ (kp * e[:m] + kd * e[m:]) + np.asarray(c.kv) * (dq - dqm)
-        dz = loop.controller.state_derivative(obs, z)
+        dz = controller.state_derivative(obs, z)
     else:
-        tau, dz = _separate_torque_and_derivative(loop.controller, obs, z)
-    dx_plant = loop.plant.derivative(x_plant, tau, obs.arm)
+        tau, dz = _separate_torque_and_derivative(controller, obs, z)
+    dx_plant = plant.derivative(x_plant, tau, obs.arm)
     return np.concatenate([dx_plant, obs.dy_ref, dz])
 
 
@@ -292,11 +306,10 @@ def test_rhs_equals_the_original_right_hand_side(arm, controller, form, joints):
     plant = FlexibleJointArm(arm, joints)
     run = simulate(plant, controller, square(), duration=3.0, sample_rate=20.0,
                    reference=ReferenceModel(form=form))
-    bound = controller.bind(plant, square())
-    loop = _ClosedLoop(plant, bound, square(), ReferenceModel(form=form))
+    loop = _loop(plant, controller, ReferenceModel(form=form))
     for i in range(0, run.t.size, 7):
         x = np.concatenate([run.q[i], run.dq[i], run.qm[i], run.dqm[i], run.y_ref[i], run.z[i]])
-        got, ref = loop.rhs(float(run.t[i]), x), _reference_rhs(loop, float(run.t[i]), x)
+        got, ref = _derivative(loop, float(run.t[i]), x), _reference_rhs(loop, float(run.t[i]), x)
         # [A B] [x; u] sums in another order than A x + B u (a 0 can come out as 1e-14
         # from terms of ~ω_n² |p| = 630 m/s²), and the 2 x 2 solve is not LAPACK's: ~1e-15
         # of the largest term of each sum; 1e-12 of 1e3 is a wide margin
@@ -304,17 +317,21 @@ def test_rhs_equals_the_original_right_hand_side(arm, controller, form, joints):
 
 
 def test_divergence_test_is_entry_wise(nominal):
-    """The dot-product screen must not change which states count as diverged."""
-    loop = _ClosedLoop(nominal, FuzzyAdaptiveController(), square(), ReferenceModel())
+    """A state diverged when some entry is beyond 1e6 in magnitude or not finite, not
+    when its norm is: row by row, the others untouched."""
+    loop = _loop(nominal, FuzzyAdaptiveController())
     x = np.concatenate([np.zeros(8), [6.3, -6.3, 0.0, 0.0]])
     big = x.copy()
     big[4:8] = 9e5  # every entry < 1e6, the norm 1.8e6: not diverged
-    loop.rhs(0.0, big)
+    failed = {}
+    loop.check(np.zeros(1), big[None], failed)
+    assert failed == {}
     for bad in (1.0000001e6, -2e6, np.nan, np.inf, 1e200):
         y = x.copy()
         y[5] = bad
-        with pytest.raises(SimulationError, match="the run diverged at t = 0 s"):
-            loop.rhs(0.0, y)
+        ClosedLoop(loop.blocks * 2).check(np.zeros(2), np.array([big, y]), failed)
+        assert list(failed) == [1] and isinstance(failed[1], SimulationError)
+        assert "the run diverged at t = 0 s" in str(failed.pop(1))
 
 
 def test_sampled_outputs_equal_the_right_hand_sides_functions(nominal):
@@ -322,13 +339,13 @@ def test_sampled_outputs_equal_the_right_hand_sides_functions(nominal):
     controller's torque there."""
     run = simulate(nominal, FuzzyAdaptiveController(), square(), duration=2.0)
     controller = FuzzyAdaptiveController()
-    loop = _ClosedLoop(nominal, controller, square(), ReferenceModel())
+    loop = _loop(nominal, controller)
     for i in range(0, run.t.size, 17):
-        x = np.concatenate([run.q[i], run.dq[i], run.qm[i], run.dqm[i]])
-        obs = loop.observe(float(run.t[i]), x, run.y_ref[i])
+        x = np.concatenate([run.q[i], run.dq[i], run.qm[i], run.dqm[i]])[None]
+        obs = observation_row(loop.observation(run.t[i : i + 1], x, run.y_ref[i : i + 1],
+                                               loop.terms(x[:, :2], x[:, 2:4])), 0)
         np.testing.assert_array_equal(run.position[i], obs.arm.position)
-        # J q̇ summed in a fixed order at the samples (TermsPass), by BLAS in the loop
-        np.testing.assert_allclose(run.y[i], obs.y, rtol=1e-15, atol=1e-15)
+        np.testing.assert_array_equal(run.y[i], obs.y)
         np.testing.assert_allclose(run.tau[i], controller.torque(obs, np.zeros(0)), rtol=0,
                                    atol=1e-12)
 

@@ -13,6 +13,7 @@ from flexarm import FuzzyAdaptiveController, PassiveController, ReferenceModel, 
 from flexarm.errors import SimulationError, TrajectoryError
 from flexarm.ik import solve_ik
 from flexarm.metrics import evaluate
+from flexarm.settings import SimulationSettings
 
 # the nominal run below is the pinned fuzzy/nominal run of `flexarm reproduce` (bit for bit)
 PIN = json.loads((Path(__file__).parent / "reproduction" / "pinned_reproduce.json").read_text())
@@ -133,7 +134,8 @@ def test_close_switches_make_one_cut():
 
 
 def test_an_integrator_failure_before_the_first_output_is_reported(nominal, monkeypatch):
-    """A failure before any output time (sol.t empty) names the piece's start."""
+    """A failure of scipy's solve_ivp (the methods other than RK45) before any output time
+    (sol.t empty) names the piece's start."""
     import scipy.integrate
     from scipy.integrate._ivp.ivp import OdeResult
 
@@ -144,7 +146,7 @@ def test_an_integrator_failure_before_the_first_output_is_reported(nominal, monk
     monkeypatch.setattr(scipy.integrate, "solve_ivp", failing)
     with pytest.raises(SimulationError, match=r"the integrator failed \(a failure\) at t = "
                                               r"0 s: q = \["):
-        simulate(nominal, FuzzyAdaptiveController(), square(), duration=1.0)
+        simulate(nominal, FuzzyAdaptiveController(), square(), duration=1.0, method="LSODA")
 
 
 def test_a_piece_that_ends_beyond_bounds_stops_the_run(nominal, monkeypatch):
@@ -160,7 +162,7 @@ def test_a_piece_that_ends_beyond_bounds_stops_the_run(nominal, monkeypatch):
 
     monkeypatch.setattr(scipy.integrate, "solve_ivp", overflowing)
     with pytest.raises(SimulationError, match=r"the run diverged at t = 15 s: q = \[ *inf"):
-        simulate(nominal, FuzzyAdaptiveController(), square(), duration=20.0)
+        simulate(nominal, FuzzyAdaptiveController(), square(), duration=20.0, method="LSODA")
 
 
 class Relay(PassiveController):
@@ -176,7 +178,9 @@ def test_step_size_collapse_stops_the_run(nominal):
         simulate(nominal, Relay(), square(), duration=0.5)
     message = str(info.value)
     assert "step size collapsed (10000 evaluations advanced" in message
-    assert "below min_step = 1e-06 s" in message and "for RK45" in message
+    # RK45's step collapses first; integrated again with LSODA, it collapses as well
+    assert "below min_step = 1e-06 s" in message and "for LSODA" in message
+    assert "(integrated with LSODA after RK45's step collapse at t = " in message
     assert re.search(r"at t = [0-9.e-]+ s: q = \[.*\] rad, dq = .* dqm = \[.*\] rad/s", message)
 
 
@@ -200,8 +204,8 @@ def test_min_step_is_the_collapse_threshold(nominal):
         ({"q0": [0.0, 1.0, 2.0]}, r"q0 must be 2 finite numbers, got \[0.0, 1.0, 2.0\]"),
         ({"dqm0": [0.0, float("inf")]}, "dqm0 must be 2 finite numbers"),
         # before: a raw ValueError from scipy (an unknown method; Radau on a subnormal span)
-        ({"method": "foo"}, r"method must be one of RK45, RK23, DOP853, Radau, BDF, LSODA "
-                            r"\(scipy's solve_ivp\), got 'foo'"),
+        ({"method": "foo"}, r"method must be one of RK45, RK23, DOP853, Radau, BDF, LSODA"
+                            r", got 'foo'"),
         ({"duration": 1e-310, "method": "Radau"}, r"duration must be >= 2.23e-308 s"),
     ],
 )
@@ -340,7 +344,9 @@ def _printed_reference_run(plant, trajectory, duration, method):
 
     kwargs = dict(duration=duration, reference=ReferenceModel(form="printed"))
     if method == "batch":
-        return simulate_many([Run(plant, PassiveController(), trajectory, **kwargs)])[0].result
+        return simulate_many([Run(plant, PassiveController(), trajectory,
+                                  SimulationSettings(duration=duration),
+                                  reference=ReferenceModel(form="printed"))])[0].result
     return simulate(plant, PassiveController(), trajectory, method=method, **kwargs)
 
 

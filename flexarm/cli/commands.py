@@ -339,7 +339,7 @@ def _check_animation(args: argparse.Namespace, scenario: Scenario, path: Path) -
 
     check_output_file(path, args.overwrite)
     arm = scenario.build_plant().arm
-    duration = scenario.simulation_settings()["duration"]
+    duration = scenario.simulation_settings().duration
     if duration is None:
         duration = scenario.build_trajectory().duration
     check_animation(arm, path, duration, fps=args.fps, speed=args.speed)

@@ -131,7 +131,7 @@ def execute_runs(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
                     trajectories[path_key] = scenario.build_trajectory()
                 trajectory = trajectories[path_key]
                 run = Run(plant, scenario.build_controller(), trajectory,
-                          reference=scenario.build_reference(), **scenario.simulation_settings(),
+                          scenario.simulation_settings(), reference=scenario.build_reference(),
                           **scenario.perturbations())
                 runs.append((i, run, trajectory))
             except FlexarmError as exc:

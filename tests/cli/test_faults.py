@@ -24,11 +24,9 @@ from flexarm.cli import main
 from flexarm.controllers import FuzzyAdaptiveController
 from flexarm.errors import SimulationError, SimulationSettingsError
 from flexarm.scenario import load_scenario
-from flexarm.simulate import MAX_SAMPLES, simulate
+from flexarm.settings import MAX_SAMPLES
+from flexarm.simulate import simulate
 from tests.loopback import child_pids
-
-# "flexarm.simulate" is also the function flexarm exports: the module by its name
-simulate_module = importlib.import_module("flexarm.simulate")
 
 
 def _cli(*argv: str, cwd: Path) -> subprocess.Popen[str]:
@@ -314,7 +312,7 @@ def test_outputs_are_evaluated_chunk_by_chunk(monkeypatch):
         return original(self, obs, Z)
 
     monkeypatch.setattr(FuzzyAdaptiveController, "outputs_stacked", recording)
-    monkeypatch.setattr(simulate_module, "_SAMPLE_CHUNK", 700)
+    monkeypatch.setattr(importlib.import_module("flexarm.loop"), "_SAMPLE_CHUNK", 700)
     chunked, _ = scenario.run()
     assert sizes == [1, 700, 700, 601]  # check_contract's call at t = 0, then 2001 samples
     for name in ("t", "q", "dq", "qm", "dqm", "tau", "y", "y_ref", "p_d", "v_d", "z"):

@@ -35,7 +35,9 @@ from flexarm.fuzzy import note_gain_schedule
 from flexarm.reproduction.claims import oscillation
 from flexarm.reproduction.reproduce import CONTROLLERS, PLANTS
 from flexarm.scenario import load_scenario
-from flexarm.simulate import DEFAULT_ATOL, DEFAULT_RTOL
+from flexarm.settings import SimulationSettings
+
+DEFAULT_RTOL, DEFAULT_ATOL = SimulationSettings().rtol, SimulationSettings().atol
 
 PINNED = Path(__file__).with_name("pinned_reproduce.json")
 COMMAND = "python tests/reproduction/pin_results.py"

@@ -33,7 +33,9 @@ from pin_results import (
 )
 
 from flexarm.reproduction.reproduce import CONTROLLERS, PLANTS
-from flexarm.simulate import DEFAULT_ATOL, DEFAULT_RTOL
+from flexarm.settings import SimulationSettings
+
+DEFAULT_RTOL, DEFAULT_ATOL = SimulationSettings().rtol, SimulationSettings().atol
 
 PIN = json.loads(PINNED.read_text(encoding="utf-8"))
 TOLERANCES = PIN["tolerances"]

@@ -1,0 +1,490 @@
+"""The closed loop of the note's Fig. 1, vectorised over a leading axis of N runs.
+
+The blocks are wired once, here: trajectory → reference model (Eq. 6) → sensor (the
+measurement noise) → controller → actuator (the torque limits) → plant (Eqs. 1-2), plus
+the external disturbances on the links. The integrated state of a run is
+``[x_plant (4n), x_m (2m), z]`` (:class:`Layout`); :class:`ClosedLoop` evaluates ẋ of N
+runs at once, one row per run, each run at its own time. A single run is N = 1 of the
+same object, so a run gives the same numbers alone and inside any batch: every operation
+on the rows is element-wise or row by row (Pinocchio run by run, sums in a fixed order).
+
+The loop also owns its one divergence check (:meth:`ClosedLoop.evaluate`) and the
+evaluation of the outputs at the samples (:func:`sample`), from the same observation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from flexarm.controllers.base import Controller, Observation
+from flexarm.disturbances import BoundPerturbations, Multisine, smooth_saturation
+from flexarm.errors import FlexarmError, SimulationError
+from flexarm.plant import FlexibleJointArm, link_motor_accelerations
+from flexarm.reference import ReferenceModel
+from flexarm.result import SimulationResult
+from flexarm.terms import TERMS_BLOCK, TermsPass
+from flexarm.trajectory import Trajectory
+
+#: Any state entry beyond this magnitude (rad, rad/s, m, m/s) is divergence.
+BLOW_UP = 1e6
+_SAMPLE_CHUNK = 10_000  # output samples whose stacked observation is held at once
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Named slices of the closed loop's state ``[q, q̇, q_m, q̇_m, x_m, z]``.
+
+    Attributes:
+        n: joints; the plant state is 4n.
+        m: task coordinates; the reference model's state x_m = [p_m, v_m] is 2m.
+        z_size: the controller's internal state.
+    """
+
+    n: int
+    m: int
+    z_size: int
+
+    @property
+    def size(self) -> int:
+        """Length of the state: 4n + 2m + z_size."""
+        return 4 * self.n + 2 * self.m + self.z_size
+
+    @property
+    def plant(self) -> slice:
+        """x_plant = [q, q̇, q_m, q̇_m]."""
+        return slice(0, 4 * self.n)
+
+    @property
+    def ref(self) -> slice:
+        """x_m, the reference model's state."""
+        return slice(4 * self.n, 4 * self.n + 2 * self.m)
+
+    @property
+    def z(self) -> slice:
+        """z, the controller's state."""
+        return slice(4 * self.n + 2 * self.m, self.size)
+
+    def split(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Views (x_plant, x_m, z) of states X, (N, size) or (size,)."""
+        return X[..., self.plant], X[..., self.ref], X[..., self.z]
+
+
+@dataclass(frozen=True)
+class Blocks:
+    """The blocks of one run's loop.
+
+    Attributes:
+        plant: the elastic-joint arm.
+        controller: the control law, bound to the plant (:meth:`Controller.bind`).
+        desired: the trajectory p_d(t), v_d(t) (a :class:`~flexarm.trajectory.Hold`
+            without one).
+        reference: the reference model of Eqs. (6)-(9).
+        perturbations: noise, disturbances and limits, or None (the note's loop).
+    """
+
+    plant: FlexibleJointArm
+    controller: Controller
+    desired: Trajectory
+    reference: ReferenceModel
+    perturbations: BoundPerturbations | None = None
+
+    @property
+    def layout(self) -> Layout:
+        """The layout of this run's state."""
+        return Layout(self.plant.n, self.plant.arm.task.dim, self.controller.state_size)
+
+
+class ClosedLoop:
+    """ẋ of N runs at once, row i run by ``blocks[i]`` (module docstring).
+
+    The runs must be of one kind (:func:`batch_key`): the same controller class and
+    state size, joint model kind, reference form, n, task rows and coupling, and noise on
+    every run or on none.
+
+    Args:
+        blocks: one run per row.
+        terms: Pinocchio's pass of the rows (default: made here).
+        true_terms: with noise, the pass at the true state (default: made here).
+    """
+
+    def __init__(self, blocks: Sequence[Blocks], terms: TermsPass | None = None,
+                 true_terms: TermsPass | None = None) -> None:
+        self.blocks = list(blocks)
+        first = self.blocks[0]
+        self.layout = first.layout
+        self.arms = [b.plant.arm for b in self.blocks]
+        #: Pinocchio's pass of every row, each with its own Data
+        self.terms = TermsPass(self.arms) if terms is None else terms
+        self.perturbations = Perturbations([b.perturbations for b in self.blocks])
+        #: with noise the controller's terms are at the measured state, the plant's at
+        #: the true one
+        self.true_terms = (None if self.perturbations.noise is None else
+                           TermsPass(self.arms) if true_terms is None else true_terms)
+        self.joints = stack_fields([b.plant.joints for b in self.blocks])
+        self.jm = np.array([b.plant.motor_inertia for b in self.blocks])
+        coupling = [b.plant.coupling_terms for b in self.blocks]
+        self.coupling = (None if coupling[0] is None else
+                         tuple(np.array([c[k] for c in coupling if c is not None])
+                               for k in range(3)))
+        self.reference = stack_fields([b.reference for b in self.blocks])
+        self.law = type(first.controller).batch_law([b.controller for b in self.blocks])
+        groups: list[tuple[Trajectory, list[int]]] = []
+        for i, b in enumerate(self.blocks):
+            for desired, rows in groups:
+                if same_trajectory(desired, b.desired):
+                    rows.append(i)
+                    break
+            else:
+                groups.append((b.desired, [i]))
+        self._desired = groups
+
+    def __len__(self) -> int:
+        return len(self.blocks)
+
+    def subset(self, keep: Sequence[bool]) -> ClosedLoop:
+        """The loop of the rows where ``keep`` is true (their Pinocchio data kept)."""
+        kept = [b for b, k in zip(self.blocks, keep, strict=True) if k]
+        true = self.true_terms
+        return ClosedLoop(kept, self.terms.subset(keep),
+                          None if true is None else true.subset(keep))
+
+    def trajectory(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """p_d, v_d of every row at its own time, (N, m) each."""
+        if len(self._desired) == 1:
+            return self._desired[0][0].sample(t)
+        m = self.layout.m
+        p_d, v_d = np.empty((t.size, m)), np.empty((t.size, m))
+        for desired, rows in self._desired:
+            p_d[rows], v_d[rows] = desired.sample(t[rows])
+        return p_d, v_d
+
+    def observation(self, t: np.ndarray, seen: np.ndarray, x_ref: np.ndarray,
+                    terms: Any) -> Observation:
+        """What the controllers see (the one place an :class:`Observation` is built).
+
+        Args:
+            t: the rows' times (N,) [s].
+            seen: the measured plant states (N, 4n).
+            x_ref: the reference models' states (N, 2m).
+            terms: the link terms at the measured (q, q̇) (:class:`~flexarm.arm.ArmTerms`).
+        """
+        n = self.layout.n
+        p_d, v_d = self.trajectory(t)
+        dx_ref = self.reference.derivative(x_ref, p_d, v_d)
+        return Observation(t, seen[:, :n], seen[:, n : 2 * n], seen[:, 2 * n : 3 * n],  # type: ignore[arg-type]
+                           seen[:, 3 * n :], terms, x_ref, dx_ref, p_d, v_d)
+
+    def measure(self, t: np.ndarray, x_plant: np.ndarray) -> np.ndarray:
+        """The sensor block: the measured plant states x + n(t), (N, 4n)."""
+        return x_plant if self.perturbations.noise is None else self.perturbations.measure(
+            t, x_plant)
+
+    def derivative(self, t: np.ndarray, X: np.ndarray) -> np.ndarray:
+        """ẋ (N, size) of the rows at times t (N,) and states X (N, size).
+
+        The controller sees the measurement x + n(t); the plant moves under the applied
+        (saturated) torque and the external link torque, with its own link terms at the
+        true (q, q̇).
+        """
+        lay = self.layout
+        n = lay.n
+        x_plant, x_ref, z = lay.split(X)
+        seen = self.measure(t, x_plant)
+        terms = self.terms(seen[:, :n], seen[:, n : 2 * n])
+        obs = self.observation(t, seen, x_ref, terms)
+        tau, dz = self.law(obs, z)
+        plant_terms = terms if self.true_terms is None else self.true_terms(
+            x_plant[:, :n], x_plant[:, n : 2 * n])
+        perturbations = self.perturbations
+        ddq, ddqm = link_motor_accelerations(self.joints, self.jm, self.coupling, plant_terms,  # type: ignore[arg-type]
+                                             x_plant, perturbations.apply(tau),
+                                             perturbations.link_torque(t, plant_terms.J))
+        return np.concatenate([x_plant[:, n : 2 * n], ddq, x_plant[:, 3 * n :], ddqm,
+                               obs.dy_ref, dz], axis=1)
+
+    def evaluate(self, t: np.ndarray, X: np.ndarray, safe: np.ndarray,
+                 failed: dict[int, Exception]) -> np.ndarray:
+        """:meth:`derivative`, where a row that diverges or raises fails alone.
+
+        A row that fails :meth:`check` and the rows already in ``failed`` are evaluated
+        at their ``safe`` states (their results unused). A row whose law raises is found
+        by evaluating row by row; the others go on.
+        """
+        self.check(t, X, failed)
+        if failed:  # keep the failed rows off the evaluation
+            X = X.copy()
+            rows = list(failed)
+            X[rows] = safe[rows]
+        try:
+            return self.derivative(t, X)
+        except Exception:  # one row raised: row by row to find it, the others go on
+            F = np.zeros_like(X)
+            for r in range(t.size):
+                if r in failed:
+                    continue
+                try:
+                    F[r] = ClosedLoop([self.blocks[r]]).derivative(t[r : r + 1], X[r : r + 1])[0]
+                except FlexarmError as exc:
+                    failed[r] = exc
+                except Exception as exc:  # noqa: BLE001 - a run's failure is its outcome
+                    failed[r] = SimulationError(self.failure(
+                        r, f"the right-hand side raised {type(exc).__name__}: {exc}",
+                        float(t[r]), X[r]))
+            return F
+
+    def check(self, t: np.ndarray, X: np.ndarray, failed: dict[int, Exception]) -> None:
+        """The divergence check: rows with an entry beyond :data:`BLOW_UP` or NaN fail."""
+        if not np.abs(X).max() < BLOW_UP:  # some entry is large or NaN (NaN compares False)
+            fine = np.abs(X).max(axis=1) < BLOW_UP  # a NaN makes its row's max NaN
+            for r in np.flatnonzero(~fine).tolist():
+                failed.setdefault(r, SimulationError(self.failure(
+                    r, "the run diverged", float(t[r]), X[r])))
+
+    def failure(self, row: int, what: str, t: float, x: np.ndarray) -> str:
+        """The message of a failure of row ``row`` at time t [s] and state x."""
+        return failure(what, t, x, self.blocks[row].plant)
+
+
+def failure(what: str, t: float, x: np.ndarray, plant: FlexibleJointArm) -> str:
+    """A run's failure message: what happened, the time and the plant state."""
+    q, dq, qm, dqm = plant.split(np.asarray(x)[: plant.state_size])
+    fmt: Callable[[np.ndarray], str] = lambda v: np.array2string(v, precision=4)  # noqa: E731
+    return (
+        f"{what} at t = {t:.6g} s: q = {fmt(q)} rad, dq = {fmt(dq)} rad/s, "
+        f"qm = {fmt(qm)} rad, dqm = {fmt(dqm)} rad/s"
+    )
+
+
+def batch_key(blocks: Blocks) -> tuple[Any, ...]:
+    """Runs with equal keys can share a :class:`ClosedLoop`."""
+    plant, noisy = blocks.plant, (blocks.perturbations is not None
+                                  and blocks.perturbations.noise is not None)
+    return (type(blocks.controller), blocks.controller.state_size, plant.n,
+            tuple(plant.arm.task.rows), _fixed_fields(plant.joints),
+            plant.coupling_terms is None, _fixed_fields(blocks.reference), noisy)
+
+
+class Perturbations:
+    """The noise, disturbances and limits of the rows, evaluated for all at once.
+
+    The element-wise arithmetic of :class:`~flexarm.disturbances.BoundPerturbations` on
+    stacked rows: the multisines' amplitudes, frequencies and phases stacked per row (one
+    ``sin`` over all, summed along each row's own sines, as a row alone sums them), the
+    saturation on the limited rows, Jᵀ F row by row where the force is on. A row's
+    values do not depend on the other rows (tests/test_batch.py).
+    """
+
+    def __init__(self, rows: Sequence[BoundPerturbations | None]) -> None:
+        def signals(pick: Callable[[BoundPerturbations], Multisine | None]
+                    ) -> tuple[np.ndarray, tuple[np.ndarray, ...]] | None:
+            found = [(r, s) for r, s in ((r, pick(p)) for r, p in enumerate(rows)
+                                         if p is not None) if s is not None]
+            if not found:
+                return None
+            index = np.array([r for r, _ in found])
+            return index, tuple(np.stack([getattr(s, f) for _, s in found])
+                                for f in ("_amplitude", "_omega", "_phase"))
+
+        self.noise = signals(lambda p: p.noise)
+        self.torque = signals(lambda p: p.torque)
+        limited = [(r, p) for r, p in enumerate(rows) if p is not None and p.limit is not None]
+        self.limited = np.array([r for r, _ in limited], dtype=int)
+        self.limit = np.array([p.limit for _, p in limited], dtype=float)
+        self.knee = np.array([[p.knee] for _, p in limited], dtype=float)
+        pushed = [(r, p.force, p.disturbance) for r, p in enumerate(rows)
+                  if p is not None and p.disturbance is not None]
+        self.forces = [(r, force) for r, force, _ in pushed]
+        #: each force's row, switch-on time and duration (0: a step), as force_at reads them
+        self.switches = np.array([(r, d.force_time, d.force_duration) for r, _, d in pushed],
+                                 dtype=float).reshape(len(pushed), 3)
+
+    @staticmethod
+    def _signal(stacked: tuple[np.ndarray, tuple[np.ndarray, ...]], t: np.ndarray
+                ) -> np.ndarray:
+        """Multisine ``__call__`` of every stacked row at its own time, (rows, C)."""
+        index, (amplitude, omega, phase) = stacked
+        return (amplitude * np.sin(omega * t[index, None, None] + phase)).sum(axis=2)
+
+    def measure(self, t: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """What the controllers see, x + n(t), (N, 4n): every row has noise here."""
+        assert self.noise is not None
+        return x + self._signal(self.noise, t)
+
+    def apply(self, tau: np.ndarray) -> np.ndarray:
+        """The applied torques of the commands tau (N, n)."""
+        if not self.limited.size:
+            return tau
+        tau = tau.copy()
+        tau[self.limited] = smooth_saturation(tau[self.limited], self.limit, self.knee)
+        return tau
+
+    def link_torque(self, t: np.ndarray, J: np.ndarray) -> np.ndarray | float:
+        """The external link torques at t (N, n): Jᵀ F where the force is on, + n(t)."""
+        if not self.forces and self.torque is None:
+            return 0.0
+        out = np.zeros((t.size, J.shape[2]))
+        if self.forces:  # Disturbance.force_at of every row: on at the switch-on time
+            at = t[self.switches[:, 0].astype(int)]
+            start, length = self.switches[:, 1], self.switches[:, 2]
+            on = (at >= start) & ((length == 0) | (at < start + length))
+            for (r, force), active in zip(self.forces, on.tolist(), strict=True):
+                if active:
+                    out[r] = J[r].T @ force
+        if self.torque is not None:
+            out[self.torque[0]] += self._signal(self.torque, t)
+        return out
+
+
+def stack_fields(components: Sequence[Any]) -> Any:
+    """One dataclass whose numeric fields are stacked per run: (N, 1) or (N, n).
+
+    The joint models and reference models of a loop's rows (equal in their other fields,
+    :func:`batch_key`); their element-wise methods then evaluate all rows at once.
+    """
+    first = components[0]
+    out = object.__new__(type(first))
+    for f in dataclasses.fields(first):
+        value = getattr(first, f.name)
+        if _numeric(value):
+            value = np.array([np.asarray(getattr(c, f.name), dtype=float) for c in components])
+            if value.ndim == 1:
+                value = value[:, None]
+        object.__setattr__(out, f.name, value)
+    return out
+
+
+def _fixed_fields(component: Any) -> tuple[Any, ...]:
+    """The class and the non-numeric fields of a dataclass (those rows cannot stack)."""
+    return (type(component),) + tuple(
+        (f.name, getattr(component, f.name)) for f in dataclasses.fields(component)
+        if not _numeric(getattr(component, f.name)))
+
+
+def _numeric(value: Any) -> bool:
+    return not isinstance(value, bool | np.bool_) and isinstance(
+        value, int | float | np.floating | np.integer | np.ndarray)
+
+
+def same_trajectory(a: Any, b: Any) -> bool:
+    """The same object, or equal dataclasses (arrays compared entry by entry)."""
+    if a is b:
+        return True
+    if type(a) is not type(b) or not dataclasses.is_dataclass(a):
+        return False
+    for f in dataclasses.fields(a):
+        if f.compare:
+            x, y = getattr(a, f.name), getattr(b, f.name)
+            same = (np.array_equal(x, y) if isinstance(x, np.ndarray) or isinstance(y, np.ndarray)
+                    else x == y)
+            if not same:
+                return False
+    return True
+
+
+def sample(blocks: Blocks, t: np.ndarray, X: np.ndarray, evaluations: int,
+           sampler: TermsPass | None = None,
+           progress: Callable[[str, float], None] | None = None) -> SimulationResult:
+    """The result of one run at its output samples t, from its states X (S, size).
+
+    The observation of every sample is built by :meth:`ClosedLoop.observation` of the
+    run's own loop (N = 1, its stacked parameters broadcast over the S samples), with
+    Pinocchio sample by sample through ``sampler`` (a :class:`~flexarm.terms.TermsPass`
+    of the arm, made here if not given), and handed to the controller's
+    :meth:`~flexarm.controllers.base.Controller.outputs_stacked`; a test holds it to the
+    right-hand side. ``progress(phase, t)`` is called after every chunk of samples.
+    """
+    plant, controller = blocks.plant, blocks.controller
+    if sampler is None:
+        sampler = TermsPass.of_arm(plant.arm, min(TERMS_BLOCK, t.size))
+    loop = ClosedLoop([blocks], terms=sampler)
+    names = controller.log_names(plant)
+    x_plant, x_ref, z = loop.layout.split(X)
+    perturbations = blocks.perturbations
+    noise = perturbations.noise if perturbations is not None else None
+    seen = x_plant if noise is None else x_plant + noise.sample(t)
+    n = plant.n
+    # chunk by chunk, so that only _SAMPLE_CHUNK samples' link terms exist at a time
+    y_parts, tau_parts, log_parts, p_parts, v_parts = [], [], [], [], []
+    for start in range(0, t.size, _SAMPLE_CHUNK):
+        rows = slice(start, start + _SAMPLE_CHUNK)
+        q, dq = seen[rows, :n], seen[rows, n : 2 * n]
+        # Pinocchio's kinematics alone for a law that reads no M, h (Controller.reads_dynamics)
+        terms = sampler.blocks(q, dq, kinematics=not controller.reads_dynamics)
+        obs = loop.observation(t[rows], seen[rows], x_ref[rows], terms)
+        # y_p = [p, ṗ] (Observation.y) of the true state
+        true = terms if noise is None else sampler.blocks(x_plant[rows, :n],
+                                                          x_plant[rows, n : 2 * n],
+                                                          kinematics=True)
+        y_parts.append(np.hstack([true.position, true.velocity]))
+        tau_chunk, logs_chunk = _outputs(controller, obs, z[rows], sampler)
+        tau_parts.append(tau_chunk)
+        log_parts.append(logs_chunk)
+        p_parts.append(obs.p_d)
+        v_parts.append(obs.v_d)
+        if progress is not None:
+            progress("sampling", float(t[rows][-1]))
+    y, tau, logs, p_d, v_d = (np.concatenate(p) for p in
+                              (y_parts, tau_parts, log_parts, p_parts, v_parts))
+    extra: dict[str, np.ndarray] = {}
+    if perturbations is not None:
+        extra = _perturbation_series(perturbations, tau, seen - x_plant, n)
+        tau = perturbations.apply(tau)
+    q, dq, qm, dqm = plant.split(x_plant)
+    return SimulationResult(
+        t=t,
+        q=q.copy(),
+        dq=dq.copy(),
+        qm=qm.copy(),
+        dqm=dqm.copy(),
+        tau=tau,
+        y=y,
+        y_ref=x_ref.copy(),
+        p_d=p_d,
+        v_d=v_d,
+        z=z.copy(),
+        logs=MappingProxyType({name: logs[:, j].copy() for j, name in enumerate(names)}),
+        task_names=plant.arm.task.names,
+        controller=controller.name,
+        wall_time_s=0.0,
+        rhs_evaluations=evaluations,
+        perturbations=MappingProxyType(extra),
+    )
+
+
+def _outputs(controller: Controller, obs: Observation, z: np.ndarray,
+             sampler: TermsPass) -> tuple[np.ndarray, np.ndarray]:
+    """``controller.outputs_stacked`` at the samples of ``obs``.
+
+    A law that says it reads no M, h (``reads_dynamics``) is evaluated on NaN M and h;
+    where its outputs then come out non-finite, or it raises, it read them after all,
+    and is evaluated again with every term (a law that reads them otherwise, by a
+    comparison with NaN, is not detected: the declaration is the law's promise).
+    """
+    if controller.reads_dynamics:
+        return controller.outputs_stacked(obs, z)
+    try:
+        tau, logs = controller.outputs_stacked(obs, z)
+        if np.isfinite(tau).all() and np.isfinite(logs).all():
+            return tau, logs
+    except Exception:  # evaluated again below with every term, where it raises for real
+        pass
+    return controller.outputs_stacked(replace(obs, arm=sampler.blocks(obs.q, obs.dq)), z)
+
+
+def _perturbation_series(perturbations: BoundPerturbations, command: np.ndarray,
+                         noise: np.ndarray, n: int) -> dict[str, np.ndarray]:
+    """The named series of :attr:`SimulationResult.perturbations`."""
+    out = {f"tau_cmd{j + 1}": command[:, j].copy() for j in range(n)}
+    if perturbations.limit is not None:
+        out["saturated"] = perturbations.saturated(command).astype(float)
+    if perturbations.noise is not None:
+        for k, name in enumerate(("q", "dq", "qm", "dqm")):
+            for j in range(n):
+                out[f"noise_{name}{j + 1}"] = noise[:, k * n + j].copy()
+    return out
