@@ -123,14 +123,14 @@ def _rms(x: np.ndarray) -> np.ndarray:
     return np.sqrt(_row_sums(x * x)) / math.sqrt(x.shape[1])
 
 
-def _combine(K: list[np.ndarray], coefficients: Sequence[float]) -> np.ndarray:
-    """Σ_j c_j K_j, term by term in order (zero coefficients skipped)."""
-    total: np.ndarray | None = None
-    for k, c in zip(K, coefficients, strict=False):
-        if c != 0.0:
-            total = k * c if total is None else total + k * c
-    assert total is not None
-    return total
+def _combine(K: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
+    """Σ_j c_j K_j over the leading axis of K (stages, N, d), in the order of j.
+
+    numpy reduces a leading axis by adding its slices one after the other, element-wise,
+    so every entry is summed in the same order whatever N: a row never depends on the
+    others. ``coefficients`` is (j, 1, 1), or (k, j, 1, 1) for k sums at once.
+    """
+    return np.add.reduce(K * coefficients, axis=-3)
 
 
 class Integration:
@@ -152,6 +152,12 @@ class Integration:
                  tableau: Tableau = DORMAND_PRINCE, detect_stiffness: bool = True) -> None:
         self.problems = list(problems)
         self.fun, self.fail, self.tableau = fun, fail, tableau
+        # the tableau's coefficients shaped to multiply the stages (stages, N, d)
+        column: Callable[[Sequence[float]], np.ndarray] = lambda c: np.array(  # noqa: E731
+            c, dtype=float).reshape(-1, 1, 1)
+        self._a = [column(row) for row in tableau.a]
+        self._b, self._e = column(tableau.b), column(tableau.e)
+        self._p = tableau.p.T.reshape(tableau.p.shape[1], -1, 1, 1)
         self.detect_stiffness = detect_stiffness
         rows = len(self.problems)
         self.t = np.zeros(rows)
@@ -229,8 +235,9 @@ class Integration:
         h = t_new - t
         h_abs = np.abs(h)
         hc = h[:, None]
-        K: list[np.ndarray] = [f]
         stages = len(tab.c)
+        K = np.empty((stages + 1, *y.shape))  # the stages' derivatives, K[0] = f
+        K[0] = f
         y_new = y
         last_stage = y
         h0 = np.zeros_like(t)
@@ -238,11 +245,11 @@ class Integration:
         for stage in range(1, stages + 1):
             if stage < stages:
                 T = t + tab.c[stage] * h
-                Y = y + _combine(K, tab.a[stage]) * hc
+                Y = y + _combine(K[:stage], self._a[stage]) * hc
                 if stage == stages - 1:
                     last_stage = Y
             else:
-                y_new = y + hc * _combine(K, tab.b)
+                y_new = y + hc * _combine(K[:stages], self._b)
                 T, Y = t + h, y_new
             if any_start:  # a starting row: f(t0, y0) first, then scipy's initial-step probe
                 if stage == 2:
@@ -252,7 +259,7 @@ class Integration:
                 T = np.where(start, Tp, T)
                 Y = np.where(start[:, None], Yp, Y)
             F = self._evaluate(T, Y, failed)
-            K.append(F)
+            K[stage] = F
             if any_start and stage == 1:
                 f0 = F
                 d0, d1 = _rms(y / scale0), _rms(f0 / scale0)
@@ -272,7 +279,7 @@ class Integration:
         # scipy's error control on the stepping rows
         f_new = K[stages]
         scale = self.atol + np.maximum(np.abs(y), np.abs(y_new)) * self.rtol
-        error = _combine(K, tab.e) * hc
+        error = _combine(K, self._e) * hc
         error_norm = _rms(error / scale)
         with np.errstate(divide="ignore"):
             grow = _SAFETY * error_norm**exponent
@@ -324,7 +331,7 @@ class Integration:
             self.starting[r] = True
         return done
 
-    def _dense_samples(self, rows: np.ndarray, K: list[np.ndarray], y: np.ndarray,
+    def _dense_samples(self, rows: np.ndarray, K: np.ndarray, y: np.ndarray,
                        t: np.ndarray, t_new: np.ndarray, h: np.ndarray) -> None:
         """Write the output samples inside the accepted steps, by Shampine's dense output.
 
@@ -347,9 +354,7 @@ class Integration:
         if not holding.any():
             return
         rows, pointer, count = rows[holding], pointer[holding], count[holding]
-        Ks = [k[rows] for k in K]
-        P = self.tableau.p
-        Q = [_combine(Ks, P[:, j].tolist()) for j in range(P.shape[1])]
+        Q = _combine(K[:, rows], self._p)  # (degree, rows, d)
         which = np.repeat(np.arange(rows.size), count)  # one entry per sample
         first = np.cumsum(count) - count
         k = pointer[which] + np.arange(which.size) - first[which]

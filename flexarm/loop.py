@@ -156,6 +156,9 @@ class ClosedLoop:
 
     def trajectory(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """p_d, v_d of every row at its own time, (N, m) each."""
+        if t.size == 1:  # a single run's instant: the call, the same bits as sample
+            p_d, v_d = self._desired[0][0](float(t[0]))
+            return p_d[None], v_d[None]
         if len(self._desired) == 1:
             return self._desired[0][0].sample(t)
         m = self.layout.m

@@ -117,10 +117,31 @@ class TermsPass:
             ArmTerms whose arrays have a leading axis of N: M (N, n, n), h (N, n),
             J (N, m, n), position (N, m), velocity (N, m); nothing aliases Pinocchio's data.
         """
+        if len(q) == 1:
+            return self._one(q, dq)
         jacobians: list[np.ndarray] = []
         stored: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]] = ([], [], [])
         self._pass(q, dq, jacobians, stored)
         return self._terms(dq, jacobians, stored)
+
+    def _one(self, q: np.ndarray, dq: np.ndarray) -> ArmTerms:
+        """:meth:`__call__` of one row (a single run's right-hand side).
+
+        The same calls and arithmetic without the stacking: the same bits (tested).
+        """
+        model, data, frame = self._pins[0]
+        pin.computeAllTerms(model, data, q[0], dq[0])
+        J = pin.getFrameJacobian(model, data, frame, _LOCAL_WORLD_ALIGNED).reshape(6, -1)
+        J = J[self._rows][None]
+        M = np.array(data.M)[None]
+        n = M.shape[1]
+        for i in range(1, n):  # CRBA's upper triangle mirrored, as _terms does
+            M[:, i, :i] = M[:, :i, i]
+        position = data.oMf[frame].translation[self._rows][None]
+        velocity = J[:, :, 0] * dq[:, None, 0]
+        for k in range(1, n):
+            velocity = velocity + J[:, :, k] * dq[:, None, k]
+        return ArmTerms(M, data.nle.copy()[None], J, position, velocity)
 
     def _pass(self, q: np.ndarray, dq: np.ndarray, jacobians: list[np.ndarray],
               stored: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]],

@@ -541,3 +541,37 @@ def test_the_method_and_why_are_named_alike_alone_and_in_a_batch(arm, path):
     fuzzy = simulate_many([_fuzzy(arm, path, 500.0, duration=2.0)], progress=False)[0].result
     m = fuzzy.metrics()
     assert (m["integration_method"], m["integration_reason"]) == ("RK45", "controller")
+
+
+def test_a_single_rows_pass_is_the_stacked_pass(arm):
+    """A pass of one row (a single run's right-hand side) skips the stacking: the same
+    bits as that row inside a pass of two, on the note's arm, a redundant arm and the UR5
+    in gravity."""
+    from flexarm.arm import shipped_urdf
+    from flexarm.robots import load_example_arm
+
+    rng = np.random.default_rng(12)
+    for each in (arm, load_arm(shipped_urdf("three_link_planar.urdf")), load_example_arm()):
+        n = each.model.nv
+        q, dq = rng.uniform(-3, 3, (4, n)), rng.uniform(-3, 3, (4, n))
+        one, two = TermsPass([each]), TermsPass([each, each])
+        for i in range(4):
+            alone = one(q[i : i + 1], dq[i : i + 1])
+            pair = two(np.repeat(q[i : i + 1], 2, axis=0), np.repeat(dq[i : i + 1], 2, axis=0))
+            for name in ("M", "h", "J", "position", "velocity"):
+                np.testing.assert_array_equal(getattr(alone, name), getattr(pair, name)[:1],
+                                              err_msg=name)
+
+
+def test_circle_sample_is_call_bit_for_bit():
+    """A single run reads its path by the call, a batch by sample: the same bits."""
+    from flexarm.trajectory import Circle, Plane
+
+    t = np.concatenate([[-1.0, 0.0, 7.0, 8.0], np.random.default_rng(13).uniform(0, 7, 50)])
+    for path in (Circle(2.0, (1.0, 0.5), 7.0, 0.3),
+                 Circle(0.2, (0.3, 0.1, 0.4), 7.0, 0.0, Plane.from_normal((0.3, 0.2, 1.0)))):
+        p, v = path.sample(t)
+        for i, ti in enumerate(t):
+            pi, vi = path(float(ti))
+            np.testing.assert_array_equal(p[i], pi)
+            np.testing.assert_array_equal(v[i], vi)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 
 from flexarm.errors import ScenarioError
-from flexarm.scenario import Scenario, controller_tables, load_scenario
+from flexarm.scenario import Scenario, load_scenario
+from flexarm.schema import controller_tables
 from flexarm.sweep.spec import Grid, SweepSpec
 
 TOML = """

@@ -43,8 +43,8 @@ from flexarm.errors import (
 from flexarm.joints import JOINT_MODELS
 from flexarm.parameters import parameters
 from flexarm.reference import FORMS
-from flexarm.scenario import SECTIONS as SCENARIO_SECTIONS
 from flexarm.scenario import Scenario
+from flexarm.schema import SECTIONS as SCENARIO_SECTIONS
 from flexarm.trajectory import LIMIT, MIN_DURATION, Circle, Plane, Polyline, square
 
 

@@ -21,6 +21,7 @@ from loopback import child_pids, dask_command, loopback, subprocess_env  # noqa:
 
 from flexarm.arm import shipped_urdf  # noqa: E402
 from flexarm.cli import main  # noqa: E402
+from flexarm.controllers import CONTROLLERS  # noqa: E402
 from flexarm.errors import ExportError, ScenarioError  # noqa: E402
 from flexarm.reproduction.note import (  # noqa: E402
     NOTE_FUZZY_OVERSHOOT,
@@ -245,8 +246,8 @@ def test_link_parameters_of_the_urdf_are_sweep_paths():
 
 def test_a_chunk_of_runs_is_each_run_alone():
     """execute_runs integrates a chunk together; each run's metrics do not depend on the
-    chunk (bit for bit), agree with the single-run path to the integration's rounding, and
-    a run that fails (a value the scenario rejects, a divergence) fails alone."""
+    chunk and are the single-run path's (bit for bit), and a run that fails (a value the
+    scenario rejects, a divergence) fails alone."""
     spec = _spec("joints.stiffness=300:900:4", controllers=("fuzzy", "pd"), duration=2.0)
     tasks = [payload(r, keep_timeseries=True) for r in spec.runs()]
     bad = dict(tasks[1], id="bad", scenario={**tasks[1]["scenario"],
@@ -262,9 +263,44 @@ def test_a_chunk_of_runs_is_each_run_alone():
         assert got == want
         np.testing.assert_array_equal(alone["timeseries"]["table"], outcome["timeseries"]["table"])
         single = json.loads(execute_run(task)["metrics"])
-        for key, value in got.items():
-            if isinstance(value, float):
-                assert value == pytest.approx(single[key], rel=1e-6, abs=1e-9), key
+        single.pop("wall_time_s")
+        assert got == single
+
+
+#: Noise, a force that switches on, a random link torque and torque limits.
+PERTURBED = {
+    "noise": {"seed": 3, "bandwidth": 10.0, "position_rms": 1e-3, "velocity_rms": 1e-2},
+    "disturbance": {"force": [0.0, -5.0], "force_time": 1.0, "torque_rms": 0.3, "seed": 4},
+    "actuators": {"saturate": True, "limit": 30.0},
+}
+
+
+@pytest.mark.parametrize("kind", CONTROLLERS.names())
+@pytest.mark.parametrize("perturbed", [False, True])
+def test_a_scenario_gives_the_same_metrics_alone_and_inside_a_sweep(kind, perturbed):
+    """flexarm simulate's path (Scenario.run, as tune runs a trial) and a sweep's chunk
+    (execute_runs, the runs of other stiffnesses beside it) give the same metrics, bit for
+    bit, for every registered law, with noise, disturbances and limits too; metrics.json
+    names the integration method that ran and why."""
+    data = {k: dict(v) if isinstance(v, dict) else v
+            for k, v in load_scenario("nominal").with_controller(kind).data.items()}
+    data["simulation"] = {"duration": 2.0}
+    if perturbed:
+        data.update(PERTURBED)
+    tasks = []
+    for k in (500.0, 350.0, 800.0, 620.0):
+        scenario = {**data, "joints": {**data.get("joints", {}), "stiffness": k}}
+        tasks.append({"id": f"k{k:g}", "scenario": scenario, "source": "builtin:nominal",
+                      "keep_timeseries": False})
+    _, alone = Scenario(tasks[0]["scenario"]).run()
+    want = alone.to_dict()
+    chunk = execute_runs(tasks)
+    assert all(o["status"] == "done" for o in chunk), [o["error"] for o in chunk]
+    got = json.loads(chunk[0]["metrics"])
+    got.pop("wall_time_s"), want.pop("wall_time_s")
+    assert json.loads(json.dumps(want)) == got
+    assert got["integration_method"] in ("RK45", "LSODA")
+    assert got["integration_reason"] == "controller"
 
 
 def test_chunks_balance_over_the_threads():

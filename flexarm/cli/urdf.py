@@ -11,14 +11,8 @@ import json
 from pathlib import Path
 
 from flexarm.arm import urdf_path
-from flexarm.urdf.edit import (
-    EDITABLE_FIELDS,
-    LENGTH_MODES,
-    edit_urdf,
-    format_summary,
-    parse_changes,
-    urdf_summary,
-)
+from flexarm.urdf.edit import EDITABLE_FIELDS, LENGTH_MODES, edit_urdf, parse_changes
+from flexarm.urdf.summary import format_summary, urdf_summary
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -46,7 +46,7 @@ from flexarm.errors import FlexarmError, ScenarioError
 from flexarm.joints import JOINT_MODELS
 from flexarm.parameters import flat_parameters
 from flexarm.scenario import Scenario, numeric_keys
-from flexarm.urdf.edit import link_parameters
+from flexarm.urdf.chain import link_parameters
 from flexarm.urdf.safety import read_urdf
 
 #: The distributions of the random design, with the meaning of their two numbers.
@@ -236,7 +236,7 @@ def numeric_parameters(scenario: Scenario, controller: str) -> dict[str, str]:
     its joint model, reference model and controller declare, those its trajectory kind
     reads, the simulation's); and ``arm.links.LINK.mass`` and ``arm.links.LINK.length``
     of the links of the scenario's URDF that have them
-    (:func:`flexarm.urdf.edit.link_parameters`).
+    (:func:`flexarm.urdf.chain.link_parameters`).
     """
     arm = scenario.section("arm")
     doc = read_urdf(scenario.urdf())

@@ -72,7 +72,7 @@ def portable(scenario: Scenario) -> dict[str, Any]:
     """A scenario's data with every file path absolute (it can then live anywhere)."""
     from flexarm.controllers import CONTROLLERS
     from flexarm.parameters import parameters
-    from flexarm.scenario import component_class
+    from flexarm.schema import component_class
     from flexarm.sweep.spec import _plain
 
     data = _plain(scenario.data)

@@ -230,7 +230,7 @@ def starting_point(spec: TuneSpec) -> dict[str, dict[str, Any]]:
 def _current(scenario: Scenario, path: str) -> Any:
     """The value of a path in the scenario, else its declared default, else None."""
     from flexarm.parameters import flat_parameters
-    from flexarm.scenario import component_class
+    from flexarm.schema import component_class
 
     node: Any = scenario.data
     for name in path.split("."):

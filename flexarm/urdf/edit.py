@@ -1,17 +1,9 @@
-"""Inspecting and editing URDF files: link masses, lengths and inertias.
+"""Editing URDF files: link masses, lengths and inertias.
 
-:func:`urdf_summary` reads a URDF with yourdfpy (optional extra ``urdf``) and reports its
-joints, links, masses, inertias, link lengths and the kinematic chain;
-:func:`format_summary` prints it. :func:`edit_urdf` changes link masses and lengths and
-writes a new file; ``flexarm urdf show`` and ``flexarm urdf edit``
-(:mod:`flexarm.cli.urdf`) are the same on the command line. Every file is first checked by
+:func:`edit_urdf` changes link masses and lengths (a link's length is the distance to its
+next joint, :mod:`flexarm.urdf.chain`) and writes a new file; ``flexarm urdf edit``
+(:mod:`flexarm.cli.urdf`) is the same on the command line. Every file is first checked by
 :mod:`flexarm.urdf.safety`.
-
-**Link length.** The length of a link is the distance from its frame origin (where its
-parent joint sits) to its *next joint*: the child joint on the way to the end effector
-(the chain's tip link, or the ``end_effector`` given), or its only child joint. For the
-note's arm, ``link1.length`` is the origin of ``joint2`` (4.5 m) and ``link2.length``
-that of the fixed ``tool_joint`` to the end-effector frame (4.5 m).
 
 **What an edit changes** (docs/arms.md has the derivations):
 
@@ -43,18 +35,17 @@ atomically.
 
 from __future__ import annotations
 
-import io
 import os
 import re
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
-from flexarm.errors import UrdfError, missing_dependency
+from flexarm.errors import UrdfError
+from flexarm.urdf.chain import INERTIA_KEYS, arm_tip, check_tip, inertia_index, next_joint, xyz
 from flexarm.urdf.safety import (
     MAX_MAGNITUDE,
     UrdfDocument,
@@ -67,222 +58,9 @@ from flexarm.urdf.safety import (
 EDITABLE_FIELDS = ("mass", "length")
 #: How a length change treats the link (module docstring).
 LENGTH_MODES = ("axial", "uniform")
-_INERTIA_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
 _ALIGNED = 1 - 1e-9  # |cos| above which a geometry axis counts as parallel to the link
 
 
-# --------------------------------------------------------------------------- structure
-
-
-def default_tip(doc: UrdfDocument) -> str:
-    """The chain's tip link: the last link (file order) behind the most non-fixed joints."""
-    depth = {
-        link: sum(doc.joint_type(j) != "fixed" for j in doc.path_to(link)) for link in doc.links
-    }
-    deepest = max(depth.values())
-    return [link for link in doc.links if depth[link] == deepest][-1]
-
-
-def next_joint(doc: UrdfDocument, link: str, tip: str) -> str | None:
-    """The joint that ends ``link``: its child joint towards ``tip``, or its only child joint."""
-    on_path = [j for j in doc.path_to(tip) if doc.joint_parent(j) == link]
-    if on_path:
-        return on_path[0]
-    children = doc.child_joints(link)
-    return children[0] if len(children) == 1 else None
-
-
-def _xyz(element: ET.Element | None, attr: str = "xyz") -> np.ndarray:
-    if element is None or attr not in element.attrib:
-        return np.zeros(3)
-    return np.array([float(v) for v in element.attrib[attr].split()])
-
-
-def link_parameters(doc: UrdfDocument, end_effector: str | None = None) -> dict[str, float]:
-    """The parameters :func:`edit_urdf` can change, with their values in the file.
-
-    ``LINK.mass`` [kg] of every link with a positive mass and ``LINK.length`` [m] of
-    every link whose next joint (towards ``end_effector`` if it is a link, else
-    :func:`default_tip`) sits at a non-zero distance; for the note's arm link1 and link2
-    mass and length.
-    """
-    tip = _arm_tip(doc, end_effector)
-    values: dict[str, float] = {}
-    for name, link in doc.links.items():
-        mass = link.find("inertial/mass")
-        if mass is not None and float(mass.get("value", "0")) > 0:
-            values[f"{name}.mass"] = float(mass.get("value", "0"))
-        length = link_length(doc, name, tip)
-        if length:
-            values[f"{name}.length"] = length
-    return values
-
-
-def link_length(doc: UrdfDocument, link: str, tip: str) -> float | None:
-    """Length [m] of a link (module docstring), None if it has no next joint."""
-    joint = next_joint(doc, link, tip)
-    if joint is None:
-        return None
-    return float(np.linalg.norm(_xyz(doc.joints[joint].find("origin"))))
-
-
-def _check_tip(doc: UrdfDocument, end_effector: str | None) -> str:
-    if end_effector is None:
-        return default_tip(doc)
-    if end_effector not in doc.links:
-        raise UrdfError(
-            f"{doc.path}: no link named {end_effector!r}; links are: {', '.join(doc.links)}"
-        )
-    return end_effector
-
-
-def _arm_tip(doc: UrdfDocument, end_effector: str | None) -> str:
-    """The tip for an arm's end-effector frame: that link, or else the default tip.
-
-    ``load_arm`` accepts any Pinocchio frame as the end effector and checks it itself.
-    """
-    return end_effector if end_effector in doc.links else default_tip(doc)
-
-
-# ----------------------------------------------------------------------------- summary
-
-
-def urdf_summary(path: str | Path, end_effector: str | None = None) -> dict[str, Any]:
-    """What a URDF describes: joints, links, masses, inertias, link lengths, the chain.
-
-    Read with yourdfpy after the checks of :mod:`flexarm.urdf.safety`.
-
-    Args:
-        path: the URDF file.
-        end_effector: the tip link for link lengths and the chain; default
-            :func:`default_tip`.
-
-    Returns:
-        A JSON-ready dict: ``file``, ``robot``, ``links`` (``name``, ``mass`` [kg],
-        ``com`` [m] and ``inertia`` [kg·m²] in the inertial frame (``inertia_rpy``
-        [rad]), ``length`` [m], ``next_joint``), ``joints`` (``name``, ``type``,
-        ``parent``, ``child``, ``xyz`` [m], ``rpy`` [rad], ``axis``), ``end_effector``,
-        ``chain`` (the non-fixed joints from the root to the end effector), ``serial``
-        (every non-fixed joint is on the chain) and ``total_mass`` [kg].
-
-    Raises:
-        UrdfError: the file fails a check, yourdfpy cannot read it, yourdfpy is not
-            importable (a broken install), or the end effector is unknown.
-    """
-    doc = read_urdf(path)
-    tip = _check_tip(doc, end_effector)
-    robot = _yourdfpy_robot(doc)
-    links = []
-    for link in robot.links:
-        inertial = link.inertial
-        entry: dict[str, Any] = {"name": link.name, "mass": 0.0, "com": None, "inertia": None}
-        if inertial is not None and inertial.mass is not None:
-            origin = np.eye(4) if inertial.origin is None else np.asarray(inertial.origin)
-            tensor = np.zeros((3, 3)) if inertial.inertia is None else np.asarray(inertial.inertia)
-            entry.update(
-                mass=float(inertial.mass),
-                com=origin[:3, 3].tolist(),
-                inertia_rpy=_rpy(origin),
-                inertia={k: float(tensor[_index(k)]) for k in _INERTIA_KEYS},
-            )
-        entry["next_joint"] = next_joint(doc, link.name, tip)
-        entry["length"] = link_length(doc, link.name, tip)
-        links.append(entry)
-    joints = []
-    for joint in robot.joints:
-        origin = np.eye(4) if joint.origin is None else np.asarray(joint.origin)
-        joints.append(
-            {
-                "name": joint.name,
-                "type": joint.type,
-                "parent": joint.parent,
-                "child": joint.child,
-                "xyz": origin[:3, 3].tolist(),
-                "rpy": _rpy(origin),
-                "axis": None if joint.type == "fixed" or joint.axis is None
-                else np.asarray(joint.axis, dtype=float).tolist(),
-            }
-        )
-    chain = [j for j in doc.path_to(tip) if doc.joint_type(j) != "fixed"]
-    moving = [j for j in doc.joints if doc.joint_type(j) != "fixed"]
-    return {
-        "file": str(doc.path),
-        "robot": robot.name,
-        "links": links,
-        "joints": joints,
-        "end_effector": tip,
-        "chain": chain,
-        "serial": len(chain) == len(moving),
-        "total_mass": float(sum(entry["mass"] for entry in links)),
-    }
-
-
-def _rpy(transform: np.ndarray) -> list[float]:
-    """Roll, pitch, yaw [rad] of a 4x4 transform (no ``-0``)."""
-    return (np.asarray(pin.rpy.matrixToRpy(transform[:3, :3])) + 0.0).tolist()
-
-
-def _index(key: str) -> tuple[int, int]:
-    axes = {"x": 0, "y": 1, "z": 2}
-    return axes[key[1]], axes[key[2]]
-
-
-def _yourdfpy_robot(doc: UrdfDocument) -> Any:
-    """yourdfpy's model of a checked document (parsed from the checked text)."""
-    try:
-        import yourdfpy
-    except ImportError as exc:
-        raise UrdfError(f"URDF summaries: {missing_dependency('yourdfpy', exc)}") from exc
-    try:
-        urdf = yourdfpy.URDF.load(
-            io.BytesIO(doc.text.encode("utf-8")),
-            build_scene_graph=False,
-            build_collision_scene_graph=False,
-            load_meshes=False,
-            load_collision_meshes=False,
-        )
-    except Exception as exc:  # a third-party parser on untrusted input
-        raise UrdfError(f"{doc.path}: yourdfpy cannot read this URDF: {exc}") from exc
-    return urdf.robot
-
-
-def format_summary(summary: Mapping[str, Any]) -> str:
-    """A :func:`urdf_summary` as text for a terminal."""
-    chain = summary["chain"]
-    lines = [
-        f"robot {summary['robot']!r} ({summary['file']})",
-        f"chain: {' -> '.join(chain) if chain else '(no moving joint)'} "
-        f"({len(chain)} joints{'' if summary['serial'] else '; other moving joints branch off'})",
-        f"end effector: {summary['end_effector']}; total mass {summary['total_mass']:.6g} kg",
-        "",
-        f"{'link':<24} {'mass [kg]':>10} {'length [m]':>11}  "
-        "centre of mass [m]        inertia ixx iyy izz ixy ixz iyz [kg·m²]",
-    ]
-    for link in summary["links"]:
-        length = "-" if link["length"] is None else f"{link['length']:.6g}"
-        if link["inertia"] is None:
-            com = inertia = "-"
-        else:
-            com = " ".join(f"{v:.4g}" for v in link["com"])
-            inertia = " ".join(
-                f"{link['inertia'][k]:.4g}" for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
-            )
-        lines.append(f"{link['name']:<24} {link['mass']:>10.6g} {length:>11}  {com:<25} {inertia}")
-    lines += ["", f"{'joint':<24} {'type':<10} parent -> child, origin xyz [m] rpy [rad], axis"]
-    for joint in summary["joints"]:
-        xyz = " ".join(f"{v:.6g}" for v in joint["xyz"])
-        rpy = " ".join(f"{v:.6g}" for v in joint["rpy"])
-        axis = ""
-        if joint["axis"] is not None:
-            axis = ", axis " + " ".join(f"{v:.4g}" for v in joint["axis"])
-        lines.append(
-            f"{joint['name']:<24} {joint['type']:<10} {joint['parent']} -> {joint['child']}, "
-            f"xyz {xyz} rpy {rpy}{axis}"
-        )
-    return "\n".join(lines)
-
-
-# -------------------------------------------------------------------------------- edit
 
 
 def parse_changes(items: Sequence[str]) -> dict[str, float]:
@@ -343,7 +121,7 @@ def edit_urdf(
         raise UrdfError(f"{out} exists; pass overwrite=True (--overwrite) to replace it")
     if not out.parent.is_dir():
         raise UrdfError(f"{out}: the folder {out.parent} does not exist")
-    text, done = _edited_text(doc, changes, length_mode, _check_tip(doc, end_effector))
+    text, done = _edited_text(doc, changes, length_mode, check_tip(doc, end_effector))
     _check_output(text, out, "nothing written")
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:
@@ -372,7 +150,7 @@ def edit_document(
     Raises:
         UrdfError: as :func:`edit_urdf`.
     """
-    text, _ = _edited_text(doc, changes, length_mode, _arm_tip(doc, end_effector))
+    text, _ = _edited_text(doc, changes, length_mode, arm_tip(doc, end_effector))
     _check_output(text, doc.path, "not loaded")
     return parse_urdf(text.encode("utf-8"), doc.path)
 
@@ -543,12 +321,12 @@ def _set_mass(link: ET.Element, mass: float, edits: _Edits, where: str) -> tuple
 
 
 def _write_tensor(inertia: ET.Element, tensor: np.ndarray, edits: _Edits) -> None:
-    for key in _INERTIA_KEYS:
-        _set_numbers(inertia, key, np.array([tensor[_index(key)]]), edits)
+    for key in INERTIA_KEYS:
+        _set_numbers(inertia, key, np.array([tensor[inertia_index(key)]]), edits)
 
 
 def _rotation(origin: ET.Element | None) -> np.ndarray:
-    rpy = _xyz(origin, "rpy")
+    rpy = xyz(origin, "rpy")
     return np.asarray(pin.rpy.rpyToMatrix(*rpy))
 
 
@@ -562,7 +340,7 @@ def _set_length(
     where: str,
 ) -> tuple[float, float]:
     """Stretch (axial) or scale (uniform) a link so that its next joint sits at ``length``."""
-    offset = _xyz(joint.find("origin"))
+    offset = xyz(joint.find("origin"))
     old = float(np.linalg.norm(offset))
     if old == 0:
         raise UrdfError(
@@ -578,12 +356,12 @@ def _set_length(
     for child in children:
         origin = child.find("origin")
         if origin is not None and "xyz" in origin.attrib:  # else it sits at the link origin
-            _set_numbers(origin, "xyz", move(_xyz(origin)), edits)
+            _set_numbers(origin, "xyz", move(xyz(origin)), edits)
     inertial = link.find("inertial")
     if inertial is not None:
         origin = inertial.find("origin")
         if origin is not None and "xyz" in origin.attrib:
-            _set_numbers(origin, "xyz", move(_xyz(origin)), edits)
+            _set_numbers(origin, "xyz", move(xyz(origin)), edits)
         inertia = inertial.find("inertia")
         if inertia is not None:
             tensor = inertia_tensor(inertia)
@@ -599,7 +377,7 @@ def _set_length(
     for shape in [*link.findall("visual"), *link.findall("collision")]:
         origin = shape.find("origin")
         if origin is not None and "xyz" in origin.attrib:
-            _set_numbers(origin, "xyz", move(_xyz(origin)), edits)
+            _set_numbers(origin, "xyz", move(xyz(origin)), edits)
         _scale_geometry(shape.find("geometry"), _rotation(origin).T @ d, s, mode, edits)
     return old, length
 
@@ -615,7 +393,7 @@ def _scale_geometry(
         tag = shape.tag
         if tag == "box" and "size" in shape.attrib:
             factor = np.full(3, s) if mode == "uniform" else np.where(along, s, 1.0)
-            _set_numbers(shape, "size", _xyz(shape, "size") * factor, edits)
+            _set_numbers(shape, "size", xyz(shape, "size") * factor, edits)
         elif tag in ("cylinder", "capsule"):
             if mode == "uniform" or along[2]:
                 _scale_number(shape, "length", s, edits)
@@ -624,7 +402,7 @@ def _scale_geometry(
         elif mode == "uniform" and tag == "sphere":
             _scale_number(shape, "radius", s, edits)
         elif mode == "uniform" and tag == "mesh":
-            scale = _xyz(shape, "scale") if "scale" in shape.attrib else np.ones(3)
+            scale = xyz(shape, "scale") if "scale" in shape.attrib else np.ones(3)
             _set_numbers(shape, "scale", scale * s, edits)
 
 
@@ -646,14 +424,4 @@ def _check_output(text: str, out: Path, outcome: str) -> None:
                         f"{exc}") from exc
 
 
-__all__ = [
-    "EDITABLE_FIELDS",
-    "LENGTH_MODES",
-    "default_tip",
-    "edit_urdf",
-    "format_summary",
-    "link_length",
-    "next_joint",
-    "parse_changes",
-    "urdf_summary",
-]
+__all__ = ["EDITABLE_FIELDS", "LENGTH_MODES", "edit_document", "edit_urdf", "parse_changes"]

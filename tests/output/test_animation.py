@@ -32,7 +32,7 @@ import pytest
 import umsgpack  # meshcat's msgpack (a core dependency), to decode the embedded scene
 from html_urls import urls_in
 
-import flexarm.output.animation as animation
+import flexarm.output.scene as scene
 from flexarm import FuzzyAdaptiveController, load_arm, simulate, square
 from flexarm.errors import ExportError
 from flexarm.output.animation import deflection_scale_for, frame_times, write_html
@@ -268,7 +268,7 @@ def test_export_starts_no_server_process_and_leaves_nothing_behind(
     def boom(*args, **kwargs):
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(animation, "_place_camera", boom)
+    monkeypatch.setattr(scene, "_place_camera", boom)
     with pytest.raises(RuntimeError, match="boom"):
         write_html(short_run, arm, tmp_path / "failed.html")
     assert not (tmp_path / "failed.html").exists()

@@ -41,7 +41,8 @@ def with_doctype(doctype, body=SHIPPED):
 
 def all_entry_points(path, tmp_path):
     """Every library call that reads a URDF: each must refuse the file."""
-    from flexarm.urdf.edit import edit_urdf, urdf_summary
+    from flexarm.urdf.edit import edit_urdf
+    from flexarm.urdf.summary import urdf_summary
 
     calls = [lambda: load_arm(path), lambda: urdf_summary(path),
              lambda: edit_urdf(path, tmp_path / "edited.urdf", {"link1.mass": 2.0})]
@@ -375,7 +376,7 @@ def test_load_arm_fuzz(data):
 @given(mutated_urdf())
 def test_urdf_summary_fuzz(data):
     """The yourdfpy reader behind ``flexarm urdf show``: a UrdfError or a summary."""
-    from flexarm.urdf.edit import urdf_summary
+    from flexarm.urdf.summary import urdf_summary
 
     summary = _check(data, urdf_summary)
     assert summary is None or isinstance(summary["links"], list)

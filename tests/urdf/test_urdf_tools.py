@@ -14,13 +14,9 @@ from hypothesis import strategies as st
 from flexarm import load_arm, shipped_urdf
 from flexarm.cli.urdf import register
 from flexarm.errors import FlexarmError, UrdfError
-from flexarm.urdf.edit import (
-    edit_urdf,
-    format_summary,
-    parse_changes,
-    urdf_summary,
-)
+from flexarm.urdf.edit import edit_urdf, parse_changes
 from flexarm.urdf.safety import inertia_tensor, read_urdf
+from flexarm.urdf.summary import format_summary, urdf_summary
 
 L = 4.5
 M = 1.5075
