@@ -30,21 +30,21 @@ from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
 from flexarm.result import SimulationResult
 from flexarm.robots import load_example_arm
-from flexarm.simulate import simulate
+from flexarm.batch import simulate_many
+from flexarm.settings import SimulationSettings
+from flexarm.simulate import Outcome, Run, simulate
 from flexarm.trajectory import Circle, Plane, Polyline, Trajectory, square
 
 if TYPE_CHECKING:
-    from flexarm.batch import Outcome, Run, simulate_many
     from flexarm.output.figures import plot
     from flexarm.output.notebook import show, to_pandas
     from flexarm.tuning import tune
 
-#: Names imported on first use (PEP 562): the batch integrator and the tuner are whole
-#: subsystems (the tuner brings the sweep's Dask worker), and the outputs bring
-#: matplotlib and meshcat, which a single run, and every command but the one that uses
-#: them, need not import. ``plot``, ``show`` and ``to_pandas`` take a result.
-_LAZY = {"Outcome": "flexarm.batch", "Run": "flexarm.batch", "simulate_many": "flexarm.batch",
-         "tune": "flexarm.tuning", "plot": "flexarm.output.figures",
+#: Names imported on first use (PEP 562): the tuner is a whole subsystem (it brings the
+#: sweep's Dask worker), and the outputs bring matplotlib and meshcat, which a single
+#: run, and every command but the one that uses them, need not import. ``plot``,
+#: ``show`` and ``to_pandas`` take a result.
+_LAZY = {"tune": "flexarm.tuning", "plot": "flexarm.output.figures",
          "show": "flexarm.output.notebook", "to_pandas": "flexarm.output.notebook"}
 
 
@@ -107,6 +107,7 @@ __all__ = [
     "ReferenceModel",
     "Run",
     "SimulationResult",
+    "SimulationSettings",
     "SpongController",
     "Trajectory",
     "check_reachable",

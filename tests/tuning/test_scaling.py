@@ -165,5 +165,8 @@ def test_the_routh_bound_on_null_damping_separates_stable_from_diverging():
     _, free = short.run()
     assert stable.max_abs_torque_Nm < 1.5 * free.max_abs_torque_Nm
     assert stable.rms_path_error_m < 1.5 * free.rms_path_error_m
+    # the scenario's budget (50 000 evaluations) would cut the diverging run short near
+    # where it diverges (5.2 s, at dq_m ~ 6e5 rad/s): lifted, so the divergence is seen
+    over = short.with_values("controller", null_damping=1.5 * bound)
     with pytest.raises(SimulationError, match="diverged"):
-        short.with_values("controller", null_damping=1.5 * bound).run()
+        over.with_values("simulation", max_evaluations=10**6).run()
