@@ -14,6 +14,7 @@ __version__ = "0.2.0"
 from typing import TYPE_CHECKING, Any
 
 from flexarm.arm import Arm, load_arm, shipped_urdf
+from flexarm.batch import simulate_many
 from flexarm.controllers import (
     CompositeController,
     Controller,
@@ -30,7 +31,6 @@ from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
 from flexarm.result import SimulationResult
 from flexarm.robots import load_example_arm
-from flexarm.batch import simulate_many
 from flexarm.settings import SimulationSettings
 from flexarm.simulate import Outcome, Run, simulate
 from flexarm.trajectory import Circle, Plane, Polyline, Trajectory, square

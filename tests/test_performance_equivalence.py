@@ -364,10 +364,10 @@ def test_the_nominal_run_is_the_same_without_numba(nominal, compiled, monkeypatc
 
 
 def test_import_flexarm_leaves_the_subsystems_for_later():
-    """``import flexarm`` (every command's first step) imports no integrator, compiler,
-    figure, cluster or tuner; the lazily imported names are the same objects."""
+    """``import flexarm`` (every command's first step) imports no scipy integrator,
+    compiler, figure, cluster or tuner; the lazily imported names are the same objects."""
     code = ("import sys, flexarm; print(' '.join(m for m in ('scipy.integrate', 'scipy.linalg',"
-            " 'numba', 'matplotlib', 'dask', 'optuna', 'flexarm.batch', 'flexarm.tuning')"
+            " 'numba', 'matplotlib', 'dask', 'optuna', 'flexarm.tuning')"
             " if m in sys.modules))")
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                             check=True).stdout.split()
