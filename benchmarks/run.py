@@ -13,8 +13,8 @@
    inside a batch of 64 against the Pinocchio-plus-fuzzy floor, the 100-run stiffness
    sweep's runs (20 s each) one at a time and in batches on one core, a run in a batch
    against the same run alone and against a tight run; without --quick, the whole
-   ``flexarm sweep`` and ``flexarm simulate`` commands of the issue, back to back with the
-   code before this work (a ``git archive`` of BASELINE_COMMIT).
+   ``flexarm simulate`` and a perturbed ``flexarm sweep`` command, back to back with the
+   code of their baselines (a ``git archive`` of SIMULATE_BASELINE, PERTURBED_BASELINE).
 
 Prints ratios and never asserts a time (the machine is shared; the load average is
 recorded beside the numbers)::
@@ -376,46 +376,59 @@ def bench_many(quick: bool) -> dict[str, Any]:
     return numbers
 
 
-#: The code before the batch integrator (issue 13's baseline), for the commands' times.
-BASELINE_COMMIT = "cd3a0ef"
-SWEEP_COMMAND = ["sweep", "--scenario", "nominal", "--controllers", "fuzzy", "--vary",
-                 "joints.stiffness=100:1000:400", "--duration", "20", "--workers", "2"]
+#: The baselines of the commands' targets: `flexarm simulate` against the code before the
+#: closed loop's redesign began (dc7c5b2), the perturbed sweep against the code before
+#: perturbed runs were batched (35e0741).
+SIMULATE_BASELINE, PERTURBED_BASELINE = "dc7c5b2", "35e0741"
 SIMULATE_COMMAND = ["simulate", "--controller", "fuzzy", "--plant", "nominal"]
+#: 100 runs of 60 s with a force of 5 N at 7.5 s and torque limits of 40 N·m.
+PERTURBED_SCENARIO = ("[disturbance]\nforce = [0.0, -5.0]\nforce_time = 7.5\n"
+                      "[actuators]\nsaturate = true\nlimit = 40.0\n")
+PERTURBED_SWEEP = ["sweep", "--scenario", "perturbed.toml", "--controllers", "fuzzy", "--vary",
+                   "joints.stiffness=300:700:100", "--workers", "2"]
 
 
 def bench_commands() -> dict[str, Any]:
-    """The whole ``flexarm sweep`` (400 runs) and ``flexarm simulate`` processes, this code
-    and the baseline's back to back (fresh processes, best of 3 for simulate)."""
+    """The whole ``flexarm simulate`` (best of 3) and perturbed ``flexarm sweep`` (100 runs)
+    processes, this code and each baseline's back to back (fresh processes)."""
     numbers: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        base = Path(tmp) / "base"
-        base.mkdir()
-        archive = subprocess.run(["git", "archive", BASELINE_COMMIT], cwd=ROOT, check=True,
-                                 capture_output=True).stdout
-        subprocess.run(["tar", "-x", "-C", str(base)], input=archive, check=True)
-        for label, tree in (("", ROOT), ("baseline_", base)):
+        trees = {"": ROOT}
+        for label, commit in (("simulate_baseline_", SIMULATE_BASELINE),
+                              ("sweep_baseline_", PERTURBED_BASELINE)):
+            trees[label] = Path(tmp) / commit
+            trees[label].mkdir()
+            archive = subprocess.run(["git", "archive", commit], cwd=ROOT, check=True,
+                                     capture_output=True).stdout
+            subprocess.run(["tar", "-x", "-C", str(trees[label])], input=archive, check=True)
+
+        def wall(tree: Path, args: list[str]) -> float:
             env = {**os.environ, "PYTHONPATH": str(tree)}
+            (Path(tmp) / "perturbed.toml").write_text(PERTURBED_SCENARIO, encoding="utf-8")
+            start = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "flexarm.cli", *args], check=True,
+                           capture_output=True, cwd=tmp, env=env)
+            return time.perf_counter() - start
 
-            def wall(args: list[str], tree: Path = tree, env: dict[str, str] = env) -> float:
-                start = time.perf_counter()
-                subprocess.run([sys.executable, "-m", "flexarm.cli", *args], check=True,
-                               capture_output=True, cwd=tree, env=env)
-                return time.perf_counter() - start
-
-            out = Path(tmp) / f"{label}sim"
+        for label in ("", "simulate_baseline_"):
             numbers[f"{label}cli_simulate_wall_s"] = min(
-                wall([*SIMULATE_COMMAND, "--out", str(out), "--overwrite"]) for _ in range(3))
-            numbers[f"{label}sweep_wall_s"] = wall([*SWEEP_COMMAND, "--out",
-                                                    str(Path(tmp) / f"{label}sweep")])
-    numbers["sweep_speedup"] = numbers["baseline_sweep_wall_s"] / numbers["sweep_wall_s"]
+                wall(trees[label], [*SIMULATE_COMMAND, "--out", f"{label}sim", "--overwrite"])
+                for _ in range(3))
+        for label in ("", "sweep_baseline_"):
+            numbers[f"{label}perturbed_sweep_wall_s"] = wall(
+                trees[label], [*PERTURBED_SWEEP, "--out", f"{label}sweep"])
+    numbers["cli_simulate_ratio"] = (numbers["cli_simulate_wall_s"]
+                                     / numbers["simulate_baseline_cli_simulate_wall_s"])
+    numbers["perturbed_sweep_speedup"] = (numbers["sweep_baseline_perturbed_sweep_wall_s"]
+                                          / numbers["perturbed_sweep_wall_s"])
     # the floor under `flexarm simulate`: a fresh process that only imports the libraries
-    # the command needs (integrator, compiled kernel, figure), best of 3; and those on the
-    # command's own path (the figure's are imported by its second process meanwhile,
+    # the command needs (compiled kernel, figure), best of 3; and those on the command's
+    # own path (the figure's are imported by its second process meanwhile,
     # flexarm.output.figure_process)
     for key, libraries in (
-            ("cli_import_floor_s", "import numpy, pinocchio, scipy.integrate, numba, "
+            ("cli_import_floor_s", "import numpy, pinocchio, numba, "
                                    "matplotlib.figure, matplotlib.backends.backend_agg"),
-            ("cli_path_import_floor_s", "import numpy, pinocchio, scipy.integrate, numba")):
+            ("cli_path_import_floor_s", "import numpy, pinocchio, numba")):
         floor = []
         for _ in range(3):
             start = time.perf_counter()
@@ -508,7 +521,7 @@ def main() -> None:
     print(f"  the 100-run stiffness sweep's runs (20 s), one core: one at a time "
           f"{numbers['single_runs_per_s']:.2f} runs/s, in chunks of {numbers['batch_chunk']} "
           f"{numbers['batch_runs_per_s']:.2f} runs/s: batch_vs_single "
-          f"{numbers['batch_vs_single']:.2f} (target >= 8; CPU time "
+          f"{numbers['batch_vs_single']:.2f} (CPU time "
           f"{numbers['batch_vs_single_cpu']:.2f})")
     print(f"  a run in a batch of 64 against the same run alone: "
           f"{numbers['batch_max_deviation_m']:.3g} m (target <= 1e-9); against a tight "
@@ -516,12 +529,13 @@ def main() -> None:
           f"{numbers['batch_vs_tight_max_m'] * 1e3:.4f} mm (target < 1 mm)")
     if not quick:
         numbers.update(bench_commands())
-        print(f"  flexarm {' '.join(SWEEP_COMMAND)}: {numbers['sweep_wall_s']:.1f} s, before "
-              f"{numbers['baseline_sweep_wall_s']:.1f} s: {numbers['sweep_speedup']:.2f}x "
-              f"(target >= 4)")
         print(f"  flexarm {' '.join(SIMULATE_COMMAND)}: {numbers['cli_simulate_wall_s']:.2f} s, "
-              f"before {numbers['baseline_cli_simulate_wall_s']:.2f} s (target <= 1.2 s; importing "
-              f"its libraries alone: {numbers['cli_import_floor_s']:.2f} s)")
+              f"{SIMULATE_BASELINE} {numbers['simulate_baseline_cli_simulate_wall_s']:.2f} s: "
+              f"{numbers['cli_simulate_ratio']:.2f}x (target <= 0.6; importing its libraries "
+              f"alone: {numbers['cli_import_floor_s']:.2f} s)")
+        print(f"  the perturbed 100-run sweep: {numbers['perturbed_sweep_wall_s']:.1f} s, "
+              f"{PERTURBED_BASELINE} {numbers['sweep_baseline_perturbed_sweep_wall_s']:.1f} s: "
+              f"{numbers['perturbed_sweep_speedup']:.2f}x (target >= 5)")
     numbers["machine"]["load_average_end"] = list(os.getloadavg())
     print(f"\nload average (1, 5, 15 min): start {numbers['machine']['load_average_start']}, "
           f"end {numbers['machine']['load_average_end']} on {os.cpu_count()} cores")

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from flexarm.arm import Arm
-from flexarm.errors import FlexarmError
+from flexarm.errors import FlexarmError, SimulationError
 from flexarm.ik import check_reachable
 from flexarm.loop import batch_key, same_trajectory
 from flexarm.simulate import STIFF_METHOD, Outcome, Prepared, Run, alone, integrate, prepare
@@ -78,8 +78,10 @@ def simulate_many(
     for i, run in enumerate(runs):
         try:
             prepared = prepare(run, reachable)
-        except FlexarmError as exc:
-            done(i, Outcome(None, exc, run.settings.method or run.controller.integration_method,
+        except Exception as exc:  # noqa: BLE001 - a run's failure is its outcome
+            error = exc if isinstance(exc, FlexarmError) else SimulationError(
+                f"setting up the run raised {type(exc).__name__}: {exc}")
+            done(i, Outcome(None, error, run.settings.method or run.controller.integration_method,
                             False, "setup"))
             continue
         if prepared.method != "RK45":
@@ -96,6 +98,7 @@ def simulate_many(
         integrate([p for _, p in members], member_done, detect_stiffness)
     if bar is not None:
         bar.close()
+    assert all(o is not None for o in outcomes), "a run without an outcome"
     return [o for o in outcomes if o is not None]
 
 

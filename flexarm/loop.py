@@ -8,7 +8,7 @@ runs at once, one row per run, each run at its own time. A single run is N = 1 o
 same object, so a run gives the same numbers alone and inside any batch: every operation
 on the rows is element-wise or row by row (Pinocchio run by run, sums in a fixed order).
 
-The loop also owns its one divergence check (:meth:`ClosedLoop.evaluate`) and the
+The loop also owns its one divergence check (:meth:`ClosedLoop.check`) and the
 evaluation of the outputs at the samples (:func:`sample`), from the same observation.
 """
 
@@ -130,7 +130,7 @@ class ClosedLoop:
         self.jm = np.array([b.plant.motor_inertia for b in self.blocks])
         coupling = [b.plant.coupling_terms for b in self.blocks]
         self.coupling = (None if coupling[0] is None else
-                         tuple(np.array([c[k] for c in coupling if c is not None])
+                         tuple(np.array([c[k] for c in coupling])  # type: ignore[index]
                                for k in range(3)))
         self.reference = stack_fields([b.reference for b in self.blocks])
         self.law = type(first.controller).batch_law([b.controller for b in self.blocks])

@@ -103,7 +103,7 @@ def link_motor_accelerations(
 
     The one implementation of the plant's equations: :meth:`FlexibleJointArm.accelerations`
     calls it for a run (arrays (n,), ``terms`` of :meth:`~flexarm.arm.Arm.terms`), the
-    batch integrator (:mod:`flexarm.batch`) for N runs at once (arrays (N, n), the
+    closed loop (:mod:`flexarm.loop`) for N runs at once (arrays (N, n), the
     joint model's parameters stacked per run, ``terms`` of a :class:`~flexarm.terms.TermsPass`).
 
     Args:

@@ -89,7 +89,7 @@ class ReferenceModel:
             v_d: desired velocity [m/s], (m,) or (N, m).
 
         ``omega_n`` and ``zeta`` may be arrays of shape (N, 1) (a batch of reference
-        models, :mod:`flexarm.batch`).
+        models, :mod:`flexarm.loop`).
         """
         m = p_d.shape[-1]
         p_m, v_m = x_m[..., :m], x_m[..., m:]

@@ -43,12 +43,11 @@ class SimulationResult:
         controller: the controller's name.
         wall_time_s: wall-clock time of the simulation (integration and sampling) [s].
         rhs_evaluations: number of right-hand-side evaluations.
-        method: the integration method that ran (a :func:`scipy.integrate.solve_ivp`
-            method, or ``"RK45"`` of the batch integrator, :mod:`flexarm.batch`).
+        method: the integration method that ran: ``"RK45"`` (flexarm's Dormand–Prince,
+            :mod:`flexarm.integrate`) or a :func:`scipy.integrate.solve_ivp` method.
         method_reason: why that method: ``"controller"`` (the law's declared
-            ``integration_method``), ``"run"`` (asked for by the run), ``"batch"`` (a run
-            integrated in a batch), or the switch a batch made (``"stiff at t = … s"``,
-            ``"step collapse at t = … s"``).
+            ``integration_method``), ``"run"`` (the settings' ``method``), or the switch
+            from RK45 to LSODA (``"stiff at t = … s"``, ``"step collapse at t = … s"``).
         plant: the plant that was simulated (its arm draws the animation), or None.
         trajectory: the desired path (:meth:`metrics` measures against it), or None.
         perturbations: with noise, disturbances or actuator limits

@@ -34,6 +34,7 @@ import numpy as np
 from flexarm.controllers.base import Controller, check_contract, observation_row
 from flexarm.disturbances import Actuators, Disturbance, SensorNoise, bind_perturbations
 from flexarm.errors import (
+    ControllerError,
     EvaluationBudgetError,
     FlexarmError,
     SimulationError,
@@ -46,6 +47,7 @@ from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
 from flexarm.result import SimulationResult
 from flexarm.settings import SimulationSettings, budget_message
+from flexarm.terms import TermsPass
 from flexarm.trajectory import Hold, Trajectory, separated
 
 #: The step-size collapse test: over every window of _WINDOW right-hand-side evaluations a
@@ -143,6 +145,8 @@ def simulate(
         plant: the flexible-joint arm.
         controller: the control law.
         trajectory: the desired path; None holds the start point.
+        settings: the integration and sampling; default
+            :class:`~flexarm.settings.SimulationSettings`'s defaults.
         q0: initial link positions [rad] (default: :class:`Run`'s).
         dq0: initial link velocities [rad/s] (default 0).
         qm0: initial motor positions [rad] (default: :class:`Run`'s).
@@ -151,8 +155,6 @@ def simulate(
         noise: measurement noise the controller sees.
         disturbance: external force and torque on the links.
         actuators: motor torque limits.
-        settings: the integration and sampling; default
-            :class:`~flexarm.settings.SimulationSettings`'s defaults.
         progress: called as ``progress(phase, t, duration)`` with the simulated time
             reached [s]: phase ``"integrating"`` at every breakpoint and every 10 000
             right-hand-side evaluations, then ``"sampling"`` after every 10 000 output
@@ -161,13 +163,18 @@ def simulate(
 
     Raises:
         SimulationSettingsError: bad settings or initial state, or too many samples.
-        SimulationError: an integrator failure, a step-size collapse, divergence (NaN or
-            blow-up) or a right-hand side that raised; the message gives time and state.
+        SimulationError: an integrator failure, divergence (NaN or blow-up), a
+            right-hand side that raised, or a step-size collapse under LSODA (RK45's
+            collapse moves the run to LSODA first); the message gives time and state.
         EvaluationBudgetError: more than ``settings.max_evaluations`` evaluations.
         TrajectoryError: a point of the trajectory is not reachable, or only near a
             singular configuration (:func:`flexarm.ik.check_reachable`, before integrating).
         ControllerError: the controller does not fit the plant.
     """
+    if settings is not None and not isinstance(settings, SimulationSettings):
+        raise TypeError(f"simulate()'s fourth argument is the settings, a SimulationSettings, "
+                        f"got {settings!r}: give duration=... (or settings=SimulationSettings"
+                        f"(duration=...))")
     settings = settings or SimulationSettings()
     if changes:
         try:
@@ -237,7 +244,12 @@ def prepare(run: Run, reachable: Callable[..., object] = check_reachable,
         _loaded(plant, q_start) if run.qm0 is None else _initial(run.qm0, n, "qm0"),
         _or_zeros(_initial(run.dqm0, n, "dqm0"), n),
     ])
-    controller = run.controller.bind(plant, trajectory)
+    try:  # the law's own code, before any integration: a plugin's error names the law
+        controller = run.controller.bind(plant, trajectory)
+    except FlexarmError:
+        raise
+    except Exception as exc:
+        raise ControllerError(_raised(run.controller, "bind", exc)) from exc
     method = settings.method or controller.integration_method
     reason = "controller" if settings.method is None else "run"
     perturbations = bind_perturbations(plant.arm, run.noise, run.disturbance, run.actuators)
@@ -248,14 +260,37 @@ def prepare(run: Run, reachable: Callable[..., object] = check_reachable,
     obs0 = observation_row(loop.observation(
         t0, seen, reference.initial_state(desired(0.0)[0])[None],
         loop.terms(seen[:, :n], seen[:, n : 2 * n])), 0)
-    z0 = controller.initial_state(obs0)
-    check_contract(controller, plant, obs0, z0)
+    try:
+        z0 = controller.initial_state(obs0)
+        check_contract(controller, plant, obs0, z0)
+    except FlexarmError:
+        raise
+    except Exception as exc:
+        raise ControllerError(_raised(controller, "its first evaluation", exc)) from exc
     x0 = np.concatenate([x0_plant, obs0.y_ref, z0])
     switches = desired.breakpoints + (perturbations.breakpoints if perturbations else ())
     cuts, inputs = _pieces(switches, duration)
     problem = Problem(x0, cuts, inputs, samples, settings.rtol, settings.atol)
     tick = None if progress is None else (lambda phase, t: progress(phase, t, duration))
     return Prepared(run, blocks, problem, method, reason, duration, tick)
+
+
+def _raised(controller: Controller, where: str, exc: Exception) -> str:
+    return (f"controller {controller.name!r} ({type(controller).__qualname__}) raised "
+            f"{type(exc).__name__} in {where}: {exc}")
+
+
+def _sampled(p: Prepared, t: np.ndarray, X: np.ndarray, evaluations: int,
+             sampler: TermsPass | None = None) -> SimulationResult:
+    """:func:`~flexarm.loop.sample` of a run, a law's error there as the run's failure."""
+    try:
+        return sample(p.blocks, t, X, evaluations, sampler, progress=p.progress)
+    except FlexarmError:
+        raise
+    except Exception as exc:
+        raise SimulationError(
+            f"evaluating the outputs at the samples raised {type(exc).__name__}: {exc}"
+        ) from exc
 
 
 def _pieces(switches: tuple[float, ...], duration: float
@@ -360,6 +395,7 @@ def integrate(members: Sequence[Prepared], done: Callable[[int, Outcome], None],
 
     rows = Integration([p.problem for p in members], loop.evaluate, fail,
                        detect_stiffness=detect_stiffness)
+    samplers: dict[int, TermsPass] = {}  # Pinocchio's pass for the samples, one per arm
     pieces = rows.piece.copy()
     while len(rows):
         failed: dict[int, Exception] = {}
@@ -387,15 +423,21 @@ def integrate(members: Sequence[Prepared], done: Callable[[int, Outcome], None],
                 error = failed[r]
                 assert isinstance(error, FlexarmError)
                 done(i, Outcome(None, error, "RK45", True, p.reason, *steps))
-            elif r in moved:
-                done(i, alone(p, STIFF_METHOD, moved[r]))
-            else:
+            elif r in finished:  # done wins over a move decided on its last step
                 if p.progress is not None:
                     p.progress("integrating", float(rows.t[r]))
-                result = sample(p.blocks, p.problem.samples.copy(), rows.output(r),
-                                int(rows.evaluations[r]), progress=p.progress)
+                arm = p.blocks.plant.arm
+                sampler = samplers.setdefault(id(arm), TermsPass.of_arm(arm))
+                try:
+                    result = _sampled(p, p.problem.samples.copy(), rows.output(r),
+                                      int(rows.evaluations[r]), sampler)
+                except FlexarmError as exc:
+                    done(i, Outcome(None, exc, "RK45", True, p.reason, *steps))
+                    continue
                 done(i, Outcome(_finish(result, p, "RK45", p.reason, clock), None, "RK45",
                                 True, p.reason, *steps))
+            else:
+                done(i, alone(p, STIFF_METHOD, moved[r]))
         mask = np.ones(len(rows), dtype=bool)
         mask[list(leaving)] = False
         index = index[mask]
@@ -469,8 +511,8 @@ def _scipy(p: Prepared, method: str, reason: str) -> SimulationResult:
             raise failed[0]
         if p.progress is not None:
             p.progress("integrating", b)
-    result = sample(p.blocks, np.concatenate(pieces_t), np.concatenate(pieces_x),
-                    int(evaluations[0]), progress=p.progress)
+    result = _sampled(p, np.concatenate(pieces_t), np.concatenate(pieces_x),
+                      int(evaluations[0]))
     return _finish(result, p, method, reason, clock)
 
 

@@ -1,8 +1,9 @@
 """The batched Pinocchio pass: :meth:`flexarm.arm.Arm.terms` of many rows at once.
 
-The batch integrator (:mod:`flexarm.batch`) and the output samples of every run
-(:mod:`flexarm.simulate`) read M, C q̇ + g, J and the kinematics of many states through
-one :class:`TermsPass`; Pinocchio stays their only source, row by row.
+The closed loop's right-hand side of N runs (:class:`flexarm.loop.ClosedLoop`) and the
+output samples of every run (:func:`flexarm.loop.sample`) read M, C q̇ + g, J and the
+kinematics of many states through one :class:`TermsPass`; Pinocchio stays their only
+source, row by row.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ class TermsPass:
     The same Pinocchio pass as :meth:`Arm.terms` (``computeAllTerms``, then the frame's
     Jacobian), one row after the other: Pinocchio stays the only source of M, C q̇, J and
     the kinematics, and row i never depends on the others. What the per-row loop does is
-    the minimum, since it runs in every right-hand side of a batch (:mod:`flexarm.batch`;
+    the minimum, since it runs in every right-hand side (:mod:`flexarm.loop`;
     docs/performance.md has the numbers):
 
     * every row has its own ``pin.Data`` (``model.createData()``), so its M, C q̇ + g and
@@ -133,11 +134,11 @@ class TermsPass:
         pin.computeAllTerms(model, data, q[0], dq[0])
         J = pin.getFrameJacobian(model, data, frame, _LOCAL_WORLD_ALIGNED).reshape(6, -1)
         J = J[self._rows][None]
-        M = np.array(data.M)[None]
+        M = np.array(data.M, order="C")[None]  # row order, as the stacked pass's
         n = M.shape[1]
         for i in range(1, n):  # CRBA's upper triangle mirrored, as _terms does
             M[:, i, :i] = M[:, :i, i]
-        position = data.oMf[frame].translation[self._rows][None]
+        position = data.oMf[frame].translation[self._rows].copy()[None]
         velocity = J[:, :, 0] * dq[:, None, 0]
         for k in range(1, n):
             velocity = velocity + J[:, :, k] * dq[:, None, k]

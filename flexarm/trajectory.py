@@ -130,8 +130,8 @@ class Hold:
         self.breakpoints: tuple[float, ...] = ()
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """The point [m] and zero velocity [m/s]."""
-        return self.point, np.zeros_like(self.point)
+        """The point [m] and zero velocity [m/s] (copies)."""
+        return self.point.copy(), np.zeros_like(self.point)
 
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The point and zero velocity at many times, (N, m) each."""
@@ -215,7 +215,7 @@ class Polyline:
         t = np.asarray(t, dtype=float)
         # the arithmetic of __call__, element-wise: p = points[k] + (t − t_k) v_k, one
         # row of the tables per time (__post_init__); it runs in every right-hand side of
-        # a batch (flexarm.batch), so it is one search, one gather and three operations
+        # a batch (flexarm.loop), so it is one search, one gather and three operations
         m = self.points.shape[1]
         row = self._table[np.searchsorted(self._times, t, side="right")]
         v = row[:, m : 2 * m]

@@ -561,6 +561,12 @@ def test_a_single_rows_pass_is_the_stacked_pass(arm):
             for name in ("M", "h", "J", "position", "velocity"):
                 np.testing.assert_array_equal(getattr(alone, name), getattr(pair, name)[:1],
                                               err_msg=name)
+                # the same memory order too: a law's M @ x rounds by it
+                assert getattr(alone, name).flags.c_contiguous, name
+            assert not np.shares_memory(alone.position, pair.position)
+            kept = alone.position.copy()
+            one(q[(i + 1) % 4 : (i + 1) % 4 + 1], dq[(i + 1) % 4 : (i + 1) % 4 + 1])
+            np.testing.assert_array_equal(alone.position, kept)  # not Pinocchio's memory
 
 
 def test_circle_sample_is_call_bit_for_bit():
@@ -575,3 +581,46 @@ def test_circle_sample_is_call_bit_for_bit():
             pi, vi = path(float(ti))
             np.testing.assert_array_equal(p[i], pi)
             np.testing.assert_array_equal(v[i], vi)
+
+
+@dataclass(frozen=True)
+class _Sloppy(Controller):
+    """Zero torque whose own code raises a plain Python error: in its first evaluation
+    (``at_start``) or in its logs at the samples."""
+
+    name: ClassVar[str] = "sloppy"
+    at_start: bool = False
+
+    def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
+        if self.at_start:
+            raise ValueError("sloppy: no torque at the start")
+        return np.zeros_like(obs.q)
+
+    def log_names(self, plant):
+        return ("ratio",)
+
+    def log(self, obs: Observation, z: np.ndarray) -> np.ndarray:
+        if np.size(obs.t) and float(np.max(obs.t)) > 0.5:
+            raise ZeroDivisionError("sloppy: a log divided by zero")
+        return np.zeros(1)
+
+
+def test_a_law_that_raises_outside_the_integration_fails_its_run_alone(arm, path):
+    """A plain exception of a law's own code at the start or in its logs at the samples
+    is that run's failure (a sweep's chunk keeps its other runs), and simulate raises the
+    same error."""
+    plant = FlexibleJointArm(arm, LinearJoints(500.0, 1.0))
+    one = SimulationSettings(duration=1.0)
+    runs = [Run(plant, _Sloppy(at_start=True), path, one), Run(plant, _Sloppy(), path, one),
+            _fuzzy(arm, path, 500.0, duration=1.0)]
+    start, samples, fine = simulate_many(runs, progress=False)
+    assert isinstance(start.error, ControllerError) and "ValueError" in str(start.error)
+    assert isinstance(samples.error, SimulationError)
+    assert "ZeroDivisionError: sloppy" in str(samples.error)
+    assert fine.ok
+    with pytest.raises(ControllerError, match="raised ValueError in its first evaluation"):
+        simulate(plant, _Sloppy(at_start=True), path, one)
+    with pytest.raises(SimulationError, match="outputs at the samples raised ZeroDivision"):
+        simulate(plant, _Sloppy(), path, one)
+    with pytest.raises(TypeError, match="fourth argument is the settings"):
+        simulate(plant, _Sloppy(), path, 1.0)

@@ -123,9 +123,9 @@ class Controller(ABC):
     Attributes:
         name: short name used on the command line and in output folders.
         state_size: length of the internal state z (0 for static laws).
-        integration_method: the scipy method :func:`flexarm.simulate.simulate` uses for
-            this controller unless told otherwise (chosen by measurement per law; a law
-            that makes the closed loop stiff names an implicit or switching method).
+        integration_method: the method a run of this controller uses unless told
+            otherwise (:data:`flexarm.settings.METHODS`; chosen by measurement per law; a
+            law that makes the closed loop stiff names an implicit or switching method).
         reads_dynamics: whether the law reads ``obs.arm.M`` or ``obs.arm.h``. Where it
             does not (False), the observations of the output samples, taken after the
             integration, carry them as NaN, and Pinocchio computes only the kinematics
@@ -222,8 +222,8 @@ class Controller(ABC):
     def batch_law(cls, controllers: Sequence[Controller]) -> BatchLaw:
         """τ and ż of many runs at once, run i by ``controllers[i]`` (all bound, this class).
 
-        The batch integrator (:mod:`flexarm.batch`) evaluates the right-hand sides of all
-        its runs together and calls the returned function with their stacked observation
+        The closed loop (:class:`flexarm.loop.ClosedLoop`) evaluates the right-hand sides
+        of all its rows together and calls the returned function with their stacked observation
         (:func:`stack_observations`; row i is run i's instant, each run at its own time)
         and states Z (N, state_size). The default is a loop over
         :meth:`torque_and_derivative`, correct for every law; a law whose maths works on

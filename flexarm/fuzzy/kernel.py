@@ -131,6 +131,17 @@ def run(X, sets, rules, table, buckets, bucket0):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def _scaled_inputs(ea, eb, scaling, x):  # pragma: no cover - compiled
+    """x[c] = clip(scaling[c, 1] e, -1, 1), e = ea or eb by scaling[c, 0]; False if not finite."""
+    if not (math.isfinite(ea) and math.isfinite(eb)):
+        return False
+    for c in range(scaling.shape[0]):
+        u = scaling[c, 1] * (ea if scaling[c, 0] == 0.0 else eb)
+        x[c] = -1.0 if u < -1.0 else (1.0 if u > 1.0 else u)
+    return True
+
+
+@njit(cache=True)
 def run_scaled(a, b, scaling, sets, rules, table, buckets, bucket0):  # pragma: no cover
     """:func:`run` on inputs built from two error signals a, b (N,), row by row.
 
@@ -146,13 +157,8 @@ def run_scaled(a, b, scaling, sets, rules, table, buckets, bucket0):  # pragma: 
     x = np.empty(scaling.shape[0])
     bits = np.empty(1)
     for i in range(a.shape[0]):
-        ea = a[i]
-        eb = b[i]
-        if not (math.isfinite(ea) and math.isfinite(eb)):
+        if not _scaled_inputs(a[i], b[i], scaling, x):
             return out, NONFINITE_ERROR
-        for c in range(scaling.shape[0]):
-            u = scaling[c, 1] * (ea if scaling[c, 0] == 0.0 else eb)
-            x[c] = -1.0 if u < -1.0 else (1.0 if u > 1.0 else u)
         _memberships(x, sets, mu)
         if not _defuzzify(mu, rules, table, buckets, bucket0, bits, num, den):
             return out, NO_RULE_FIRES
@@ -353,13 +359,8 @@ def run_scaled_type2(a, b, scaling, sets, rules, table, buckets, bucket0, center
     x = np.empty(scaling.shape[0])
     bits = np.empty(1)
     for i in range(a.shape[0]):
-        ea = a[i]
-        eb = b[i]
-        if not (math.isfinite(ea) and math.isfinite(eb)):
+        if not _scaled_inputs(a[i], b[i], scaling, x):
             return out, NONFINITE_ERROR
-        for c in range(scaling.shape[0]):
-            u = scaling[c, 1] * (ea if scaling[c, 0] == 0.0 else eb)
-            x[c] = -1.0 if u < -1.0 else (1.0 if u > 1.0 else u)
         if not _type2_row(x, sets, rules, table, buckets, bucket0, centers, starts, nie_tan,
                           mu_lo, mu_hi, area_lo, area_hi, group_lo, group_hi, bits, out, i):
             return out, NO_RULE_FIRES

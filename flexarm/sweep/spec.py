@@ -195,6 +195,21 @@ class Distribution:
 Variation = Grid | Distribution
 
 
+def split_option(option: str, text: str, form: str) -> tuple[str, list[str], str]:
+    """``PATH=A:B:...`` of a command-line option as (path, [A, B, ...], where).
+
+    ``where`` (``"--vary TEXT"``) prefixes the caller's messages.
+
+    Raises:
+        ScenarioError: no ``=``, or an empty path or value (the message ends with ``form``).
+    """
+    path, sep, spec = text.partition("=")
+    path, spec = path.strip(), spec.strip()
+    if not sep or not path or not spec:
+        raise ScenarioError(f"{option} {text!r}: {form}")
+    return path, [p.strip() for p in spec.split(":")], f"{option} {text}"
+
+
 def parse_variation(text: str) -> Variation:
     """A variation from its ``--vary`` text (module docstring for the forms).
 
@@ -203,12 +218,7 @@ def parse_variation(text: str) -> Variation:
     """
     forms = ("PATH=START:STOP:COUNT, PATH=VALUE or PATH=DIST:A:B with DIST one of "
              + ", ".join(DISTRIBUTIONS))
-    path, sep, spec = text.partition("=")
-    path, spec = path.strip(), spec.strip()
-    if not sep or not path or not spec:
-        raise ScenarioError(f"--vary {text!r}: expected {forms}")
-    parts = [p.strip() for p in spec.split(":")]
-    where = f"--vary {text}"
+    path, parts, where = split_option("--vary", text, f"expected {forms}")
     if len(parts) == 1:
         value = parse_number(parts[0], where)
         return Grid(path, value, value, 1)

@@ -39,6 +39,7 @@ from flexarm.sweep.spec import (
     run_id,
     set_value,
     source_label,
+    split_option,
 )
 
 Aggregate = Literal["worst", "mean"]
@@ -102,12 +103,7 @@ def parse_param(text: str) -> ParamRange:
         ScenarioError: another form, a bad number, LOW >= HIGH, a log range with LOW <= 0.
     """
     form = "expected PATH=LOW:HIGH or PATH=LOW:HIGH:log"
-    path, sep, spec = text.partition("=")
-    path, spec = path.strip(), spec.strip()
-    if not sep or not path or not spec:
-        raise ScenarioError(f"--param {text!r}: {form}")
-    parts = [p.strip() for p in spec.split(":")]
-    where = f"--param {text}"
+    path, parts, where = split_option("--param", text, form)
     if len(parts) == 3 and parts[2] != "log":
         raise ScenarioError(f"{where}: the third field must be 'log', got {parts[2]!r}; {form}")
     if len(parts) not in (2, 3):
