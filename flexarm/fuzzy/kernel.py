@@ -109,6 +109,27 @@ def _defuzzify(mu, rules, table, buckets, bucket0, bits, num, den):  # pragma: n
 
 
 @njit(cache=True)
+def _has_nan(x):  # pragma: no cover - compiled
+    """Whether an input row holds a NaN."""
+    for c in range(x.shape[0]):
+        if x[c] != x[c]:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _type1_row(x, sets, rules, table, buckets, bucket0, bits, mu, num, den, out,
+               i):  # pragma: no cover - compiled
+    """Column i of ``out``: every system's output at the inputs x; False if no rule fires."""
+    _memberships(x, sets, mu)
+    if not _defuzzify(mu, rules, table, buckets, bucket0, bits, num, den):
+        return False
+    for s in range(out.shape[0]):
+        out[s, i] = num[s] / den[s]
+    return True
+
+
+@njit(cache=True)
 def run(X, sets, rules, table, buckets, bucket0):  # pragma: no cover - compiled
     """Outputs (n_systems, N) for the input rows X (N, columns), and a status."""
     n_systems = rules[:, -1].max() + 1
@@ -119,14 +140,10 @@ def run(X, sets, rules, table, buckets, bucket0):  # pragma: no cover - compiled
     bits = np.empty(1)
     for i in range(X.shape[0]):
         x = X[i]
-        for c in range(x.shape[0]):
-            if x[c] != x[c]:
-                return out, NAN_INPUT
-        _memberships(x, sets, mu)
-        if not _defuzzify(mu, rules, table, buckets, bucket0, bits, num, den):
+        if _has_nan(x):
+            return out, NAN_INPUT
+        if not _type1_row(x, sets, rules, table, buckets, bucket0, bits, mu, num, den, out, i):
             return out, NO_RULE_FIRES
-        for s in range(n_systems):
-            out[s, i] = num[s] / den[s]
     return out, OK
 
 
@@ -159,11 +176,8 @@ def run_scaled(a, b, scaling, sets, rules, table, buckets, bucket0):  # pragma: 
     for i in range(a.shape[0]):
         if not _scaled_inputs(a[i], b[i], scaling, x):
             return out, NONFINITE_ERROR
-        _memberships(x, sets, mu)
-        if not _defuzzify(mu, rules, table, buckets, bucket0, bits, num, den):
+        if not _type1_row(x, sets, rules, table, buckets, bucket0, bits, mu, num, den, out, i):
             return out, NO_RULE_FIRES
-        for s in range(n_systems):
-            out[s, i] = num[s] / den[s]
     return out, OK
 
 
@@ -318,6 +332,14 @@ def _type2_row(x, sets, rules, table, buckets, bucket0, centers, starts, nie_tan
 
 
 @njit(cache=True)
+def _type2_work(sets, rules, centers):  # pragma: no cover - compiled
+    """The work arrays of a type-2 row: memberships, rule areas, per-set groups (lo, hi)."""
+    groups = centers.shape[0] - rules.shape[0]
+    return (np.empty(sets.shape[1]), np.empty(sets.shape[1]), np.empty(rules.shape[0]),
+            np.empty(rules.shape[0]), np.empty(groups), np.empty(groups))
+
+
+@njit(cache=True)
 def run_type2(X, sets, rules, table, buckets, bucket0, centers, starts,
               nie_tan):  # pragma: no cover - compiled
     """Interval type-2 outputs (n_systems, N) of the input rows X (N, columns), and a status.
@@ -326,18 +348,12 @@ def run_type2(X, sets, rules, table, buckets, bucket0, centers, starts,
     """
     n_systems = starts.shape[1] - 1
     out = np.empty((n_systems, X.shape[0]))
-    mu_lo = np.empty(sets.shape[1])
-    mu_hi = np.empty(sets.shape[1])
-    area_lo = np.empty(rules.shape[0])
-    area_hi = np.empty(rules.shape[0])
-    group_lo = np.empty(centers.shape[0] - rules.shape[0])
-    group_hi = np.empty(centers.shape[0] - rules.shape[0])
+    mu_lo, mu_hi, area_lo, area_hi, group_lo, group_hi = _type2_work(sets, rules, centers)
     bits = np.empty(1)
     for i in range(X.shape[0]):
         x = X[i]
-        for c in range(x.shape[0]):
-            if x[c] != x[c]:
-                return out, NAN_INPUT
+        if _has_nan(x):
+            return out, NAN_INPUT
         if not _type2_row(x, sets, rules, table, buckets, bucket0, centers, starts, nie_tan,
                           mu_lo, mu_hi, area_lo, area_hi, group_lo, group_hi, bits, out, i):
             return out, NO_RULE_FIRES
@@ -350,12 +366,7 @@ def run_scaled_type2(a, b, scaling, sets, rules, table, buckets, bucket0, center
     """:func:`run_type2` on inputs clip(g e, -1, 1) built from a, b as in :func:`run_scaled`."""
     n_systems = starts.shape[1] - 1
     out = np.empty((n_systems, a.shape[0]))
-    mu_lo = np.empty(sets.shape[1])
-    mu_hi = np.empty(sets.shape[1])
-    area_lo = np.empty(rules.shape[0])
-    area_hi = np.empty(rules.shape[0])
-    group_lo = np.empty(centers.shape[0] - rules.shape[0])
-    group_hi = np.empty(centers.shape[0] - rules.shape[0])
+    mu_lo, mu_hi, area_lo, area_hi, group_lo, group_hi = _type2_work(sets, rules, centers)
     x = np.empty(scaling.shape[0])
     bits = np.empty(1)
     for i in range(a.shape[0]):
