@@ -222,8 +222,8 @@ class TermsPass:
             q: link positions [rad], (N, n).
             dq: link velocities [rad/s], (N, n).
             kinematics: only J, position and velocity (M and h are NaN), by Pinocchio's
-                kinematics alone: 0.56 against 1.22 µs a row for the note's arm, 0.75
-                against 2.75 for the UR5.
+                kinematics alone (a half to a quarter of the full pass's cost:
+                docs/performance.md, fifth pass).
         """
         size = len(self._pins)
         jacobians: list[np.ndarray] = []

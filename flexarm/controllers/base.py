@@ -129,7 +129,7 @@ class Controller(ABC):
         reads_dynamics: whether the law reads ``obs.arm.M`` or ``obs.arm.h``. Where it
             does not (False), the observations of the output samples, taken after the
             integration, carry them as NaN, and Pinocchio computes only the kinematics
-            there (0.56 against 1.22 µs a sample for the note's arm). The right-hand sides
+            there (about half the cost: docs/performance.md, fifth pass). The right-hand sides
             always have every term: the plant needs them. Not inherited: True for every
             class whose own body does not set it (a subclass of a law that reads neither
             may read them). A test holds every registered law that says False to the
