@@ -475,15 +475,23 @@ def _scipy(p: Prepared, method: str, reason: str) -> SimulationResult:
     window = [-math.inf, math.inf]
     samples, cuts, duration = problem.samples, problem.cuts, p.duration
 
+    def checks_due() -> int:  # the evaluation at which the next check can fire
+        return min(int(watch.next_window[0]), int(watch.budget[0]) + 1)
+
+    due = [checks_due()]
+
     def rhs(t: float, x: np.ndarray) -> np.ndarray:
         T = np.array([min(max(t, window[0]), window[1])])
         X = x[None]
         evaluations[0] += 1
-        over = watch.over_budget(evaluations, T, X)
-        if over:
-            raise over[0]
-        if watch.collapsed(evaluations, T):
-            raise SimulationError(loop.failure(0, watch.collapse_message(0, t, method), t, x))
+        if evaluations[0] >= due[0]:
+            over = watch.over_budget(evaluations, T, X)
+            if over:
+                raise over[0]
+            if watch.collapsed(evaluations, T):
+                raise SimulationError(loop.failure(0, watch.collapse_message(0, t, method),
+                                                   t, x))
+            due[0] = checks_due()
         failed: dict[int, Exception] = {}
         dx = loop.evaluate(T, X, X, failed)
         if failed:
