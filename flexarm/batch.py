@@ -81,8 +81,9 @@ def simulate_many(
         except Exception as exc:  # noqa: BLE001 - a run's failure is its outcome
             error = exc if isinstance(exc, FlexarmError) else SimulationError(
                 f"setting up the run raised {type(exc).__name__}: {exc}")
-            done(i, Outcome(None, error, run.settings.method or run.controller.integration_method,
-                            False, "setup"))
+            method = (getattr(run.settings, "method", None)
+                      or getattr(run.controller, "integration_method", "RK45"))
+            done(i, Outcome(None, error, str(method), False, "setup"))
             continue
         if prepared.method != "RK45":
             done(i, alone(prepared, prepared.method, prepared.reason))

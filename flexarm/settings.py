@@ -63,6 +63,10 @@ class SimulationSettings:
         for name, unit in (("rtol", ""), ("atol", ""), ("sample_rate", " Hz"),
                            ("min_step", " s")):
             _positive(name, getattr(self, name), unit)
+        margin = self.singularity_margin
+        if not (_number(margin) and np.isfinite(margin) and margin >= 0):
+            raise SimulationSettingsError(
+                f"singularity_margin must be a finite number >= 0, got {margin!r}")
         if self.duration is not None:
             _positive("duration", self.duration, " s")
             if self.duration < _SMALLEST_NORMAL:  # subnormal: scipy's Radau fails on NaN steps
@@ -113,19 +117,21 @@ def budget_message(max_evaluations: int) -> str:
             "right-hand-side evaluations (simulation.max_evaluations)")
 
 
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(
+        value, bool)
+
+
 def _positive(name: str, value: Any, unit: str) -> None:
-    number = isinstance(value, int | float | np.integer | np.floating) \
-        and not isinstance(value, bool)
-    if not (number and np.isfinite(value) and value > 0):
-        raise SimulationSettingsError(f"{name} must be > 0{unit}, got {value}")
+    if not (_number(value) and np.isfinite(value) and value > 0):
+        raise SimulationSettingsError(f"{name} must be > 0{unit}, got {value!r}")
 
 
 def _budget(max_evaluations: Any) -> int | None:
     if max_evaluations is None:
         return None
-    number = isinstance(max_evaluations, int | float | np.integer | np.floating) \
-        and not isinstance(max_evaluations, bool)
-    if not (number and float(max_evaluations).is_integer() and max_evaluations >= 1):
+    if not (_number(max_evaluations) and float(max_evaluations).is_integer()
+            and max_evaluations >= 1):
         raise SimulationSettingsError(
             f"max_evaluations must be an integer >= 1 (a budget of right-hand-side "
             f"evaluations), got {max_evaluations!r}")

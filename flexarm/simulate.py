@@ -177,10 +177,12 @@ def simulate(
                         f"(duration=...))")
     settings = settings or SimulationSettings()
     if changes:
-        try:
-            settings = replace(settings, **changes)
-        except TypeError as exc:
-            raise TypeError(f"simulate() got an unexpected setting: {exc}") from None
+        unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(settings)})
+        if unknown:
+            raise TypeError(
+                f"simulate() got an unexpected keyword argument {unknown[0]!r}; the settings "
+                f"are {', '.join(f.name for f in dataclasses.fields(settings))}")
+        settings = replace(settings, **changes)
     run = Run(plant, controller, trajectory, settings, q0, dq0, qm0, dqm0, reference, noise,
               disturbance, actuators)
     prepared = prepare(run, progress=progress)
@@ -217,6 +219,7 @@ def prepare(run: Run, reachable: Callable[..., object] = check_reachable,
     trajectory once).
     """
     plant, trajectory, settings = run.plant, run.trajectory, run.settings
+    _check_types(run)
     n, m = plant.n, plant.arm.task.dim
     reference = ReferenceModel() if run.reference is None else run.reference
     duration = settings.duration
@@ -273,6 +276,21 @@ def prepare(run: Run, reachable: Callable[..., object] = check_reachable,
     problem = Problem(x0, cuts, inputs, samples, settings.rtol, settings.atol)
     tick = None if progress is None else (lambda phase, t: progress(phase, t, duration))
     return Prepared(run, blocks, problem, method, reason, duration, tick)
+
+
+def _check_types(run: Run) -> None:
+    """The kinds of a run's fields, each a one-line error naming what was given."""
+    for name, value, kind, error in (
+            ("plant", run.plant, FlexibleJointArm, SimulationSettingsError),
+            ("controller", run.controller, Controller, ControllerError),
+            ("settings", run.settings, SimulationSettings, SimulationSettingsError)):
+        if not isinstance(value, kind):
+            raise error(f"the run's {name} must be a {kind.__name__}, got "
+                        f"{type(value).__name__} {value!r:.80}")
+    if isinstance(run.trajectory, SimulationSettings):
+        raise SimulationSettingsError(
+            "the run's trajectory is a SimulationSettings: the settings come fourth "
+            "(simulate(plant, controller, trajectory, settings)) or as settings=...")
 
 
 def _raised(controller: Controller, where: str, exc: Exception) -> str:
@@ -458,7 +476,7 @@ def alone(p: Prepared, method: str, reason: str) -> Outcome:
         result = _scipy(p, method, reason)
     except FlexarmError as exc:
         if reason not in ("controller", "run"):  # moved: say from where
-            exc = type(exc)(f"{exc} (integrated with {method} after RK45's {reason})")
+            exc = type(exc)(f"{exc} (integrated with {method} after RK45: {reason})")
         return Outcome(None, exc, method, False, reason)
     return Outcome(result, None, method, False, reason)
 

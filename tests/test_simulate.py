@@ -180,7 +180,7 @@ def test_step_size_collapse_stops_the_run(nominal):
     assert "step size collapsed (10000 evaluations advanced" in message
     # RK45's step collapses first; integrated again with LSODA, it collapses as well
     assert "below min_step = 1e-06 s" in message and "for LSODA" in message
-    assert "(integrated with LSODA after RK45's step collapse at t = " in message
+    assert "(integrated with LSODA after RK45: step collapse at t = " in message
     assert re.search(r"at t = [0-9.e-]+ s: q = \[.*\] rad, dq = .* dqm = \[.*\] rad/s", message)
 
 
@@ -391,3 +391,32 @@ def test_a_switch_a_subnormal_time_after_the_start_runs(nominal):
     result = simulate(nominal, FuzzyAdaptiveController(), square(), duration=0.2,
                       method="Radau", disturbance=Disturbance(force=5.0, force_time=1e-310))
     assert result.t[-1] == 0.2 and np.all(np.isfinite(result.y))
+
+
+def test_a_run_of_the_wrong_kinds_is_one_line_naming_what_was_given(nominal):
+    """The mistakes the settings' place invites, and other kinds, as one error each,
+    alone and in a batch (where the outcome carries it)."""
+    from flexarm import Run, simulate_many
+    from flexarm.errors import ControllerError, SimulationSettingsError
+
+    settings = SimulationSettings(duration=1.0)
+    with pytest.raises(SimulationSettingsError, match="the settings come fourth"):
+        simulate(nominal, FuzzyAdaptiveController(), settings)
+    with pytest.raises(TypeError, match="unexpected keyword argument 'duraton'; the settings "
+                                        "are duration, rtol"):
+        simulate(nominal, FuzzyAdaptiveController(), square(), duraton=1.0)
+    with pytest.raises(SimulationSettingsError, match="singularity_margin must be a finite "
+                                                      "number >= 0, got -1"):
+        SimulationSettings(singularity_margin=-1)
+    with pytest.raises(SimulationSettingsError, match=r"duration must be > 0 s, got '2'"):
+        SimulationSettings(duration="2")
+    bad = [Run(nominal, FuzzyAdaptiveController(), square(), None),
+           Run(nominal, "fuzzy", square(), settings),
+           Run(nominal.arm, FuzzyAdaptiveController(), square(), settings)]
+    outcomes = simulate_many(bad + [Run(nominal, FuzzyAdaptiveController(), square(), settings)],
+                             progress=False)
+    assert [type(o.error) for o in outcomes[:3]] == [SimulationSettingsError, ControllerError,
+                                                     SimulationSettingsError]
+    assert "the run's settings must be a SimulationSettings, got NoneType" in str(
+        outcomes[0].error)
+    assert all(o.reason == "setup" for o in outcomes[:3]) and outcomes[3].ok
