@@ -289,11 +289,14 @@ class Scenario:
         return out
 
     def simulation_settings(self) -> SimulationSettings:
-        """The settings of ``[simulation]`` (absent keys: the defaults, written once there)."""
-        try:
-            return SimulationSettings.from_mapping(dict(self.section("simulation")))
-        except FlexarmError as exc:
-            raise ScenarioError(f"{self._where}: [simulation]: {exc}") from exc
+        """The settings of ``[simulation]`` (absent keys: the defaults, written once there).
+
+        Raises:
+            SimulationSettingsError: a value the schema lets through but the settings
+                refuse (rtol below 100 x machine epsilon), as :func:`flexarm.simulate`
+                does for it.
+        """
+        return SimulationSettings.from_mapping(dict(self.section("simulation")))
 
 
 def builtin_names() -> tuple[str, ...]:
