@@ -445,7 +445,9 @@ def integrate(members: Sequence[Prepared], done: Callable[[int, Outcome], None],
                 if p.progress is not None:
                     p.progress("integrating", float(rows.t[r]))
                 arm = p.blocks.plant.arm
-                sampler = samplers.setdefault(id(arm), TermsPass.of_arm(arm))
+                if id(arm) not in samplers:
+                    samplers[id(arm)] = TermsPass.of_arm(arm)
+                sampler = samplers[id(arm)]
                 try:
                     result = _sampled(p, p.problem.samples.copy(), rows.output(r),
                                       int(rows.evaluations[r]), sampler)
