@@ -405,7 +405,8 @@ def sample(blocks: Blocks, t: np.ndarray, X: np.ndarray, evaluations: int,
     plant, controller = blocks.plant, blocks.controller
     if sampler is None:
         sampler = TermsPass.of_arm(plant.arm, min(TERMS_BLOCK, t.size))
-    loop = ClosedLoop([blocks], terms=sampler)
+    # only its observation is used: no Pinocchio pass of its own at the true state
+    loop = ClosedLoop([blocks], terms=sampler, true_terms=sampler)
     names = controller.log_names(plant)
     x_plant, x_ref, z = loop.layout.split(X)
     perturbations = blocks.perturbations
