@@ -86,10 +86,10 @@ def bench_rhs(quick: bool) -> dict[str, Any]:
     x = np.concatenate([run.q[i], run.dq[i], run.qm[i], run.dqm[i], run.y_ref[i]])
     t = float(run.t[i])
     T, X = np.array([t]), x[None]
-    x_plant, z = x[:8], np.zeros(0)
-    obs = observation_row(loop.observation(T, X[:, :8], X[:, 8:12], loop.terms(
-        X[:, :2], X[:, 2:4])), 0)
-    tau = controller.torque(obs, z)
+    x_plant, z = x[:8], np.zeros((1, 0))
+    stacked = loop.observation(T, X[:, :8], X[:, 8:12], loop.terms(X[:, :2], X[:, 2:4]))
+    obs = observation_row(stacked, 0)
+    tau = controller.law(stacked, z)[0][0]
     e_pos, e_vel = obs.y_ref[:2] - obs.arm.position, obs.y_ref[2:] - obs.arm.velocity
     arm, q, dq = plant.arm, x_plant[:2], x_plant[2:4]
     # many short timing runs: the best one is the least disturbed by other jobs
@@ -103,7 +103,7 @@ def bench_rhs(quick: bool) -> dict[str, Any]:
         "dynamics": us(lambda: plant.accelerations(obs.arm, x_plant, tau)),
         "kinematics": us(lambda: arm.terms(q, dq)),
         "fuzzy": us(lambda: controller.schedule.lambdas(e_pos, e_vel)),
-        "controller_rest": us(lambda: controller.torque(obs, z)),
+        "controller_rest": us(lambda: controller.law(stacked, z)),
         "reference": us(lambda: loop.reference.derivative(X[:, 8:12], *loop.trajectory(T))),
     }
     parts["controller_rest"] -= parts["fuzzy"]

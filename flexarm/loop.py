@@ -14,6 +14,7 @@ evaluation of the outputs at the samples (:func:`sample`), from the same observa
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -22,7 +23,12 @@ from typing import Any
 
 import numpy as np
 
-from flexarm.controllers.base import Controller, Observation
+from flexarm.controllers.base import (
+    Controller,
+    InstantController,
+    Observation,
+    observation_rows,
+)
 from flexarm.disturbances import BoundPerturbations, Multisine, smooth_saturation
 from flexarm.errors import FlexarmError, SimulationError
 from flexarm.plant import FlexibleJointArm, link_motor_accelerations
@@ -133,7 +139,8 @@ class ClosedLoop:
                          tuple(np.array([c[k] for c in coupling])  # type: ignore[index]
                                for k in range(3)))
         self.reference = stack_fields([b.reference for b in self.blocks])
-        self.law = type(first.controller).batch_law([b.controller for b in self.blocks])
+        #: the controllers as few calls of their law as they allow (:func:`law_groups`)
+        self.laws = law_groups([b.controller for b in self.blocks])
         groups: list[tuple[Trajectory, list[int]]] = []
         for i, b in enumerate(self.blocks):
             for desired, rows in groups:
@@ -182,6 +189,16 @@ class ClosedLoop:
         dx_ref = self.reference.derivative(x_ref, p_d, v_d)
         return Observation(t, seen[:, :n], seen[:, n : 2 * n], seen[:, 2 * n : 3 * n],  # type: ignore[arg-type]
                            seen[:, 3 * n :], terms, x_ref, dx_ref, p_d, v_d)
+
+    def law(self, obs: Observation, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """τ (N, n) and ż (N, z_size) of the rows: one :meth:`Controller.law` per group."""
+        if len(self.laws) == 1:
+            tau, dz, _ = self.laws[0][0].law(obs, z)
+            return tau, dz
+        tau, dz = np.empty((len(z), self.layout.n)), np.empty(z.shape)
+        for controller, rows in self.laws:
+            tau[rows], dz[rows], _ = controller.law(observation_rows(obs, rows), z[rows])
+        return tau, dz
 
     def measure(self, t: np.ndarray, x_plant: np.ndarray) -> np.ndarray:
         """The sensor block: the measured plant states x + n(t), (N, 4n)."""
@@ -345,21 +362,75 @@ class Perturbations:
 
 
 def stack_fields(components: Sequence[Any]) -> Any:
-    """One dataclass whose numeric fields are stacked per run: (N, 1) or (N, n).
+    """One dataclass whose numeric fields are stacked per run: (N, 1) or (N, k).
 
-    The joint models and reference models of a loop's rows (equal in their other fields,
-    :func:`batch_key`); their element-wise methods then evaluate all rows at once.
+    The joint models, reference models and controllers of a loop's rows (equal in their
+    other fields, :func:`batch_key`, :func:`law_groups`); their element-wise methods then
+    evaluate all rows at once. A field given as a scalar in some rows and as k values in
+    others is broadcast to k values.
     """
     first = components[0]
-    out = object.__new__(type(first))
+    out = copy.copy(first)
     for f in dataclasses.fields(first):
-        value = getattr(first, f.name)
-        if _numeric(value):
-            value = np.array([np.asarray(getattr(c, f.name), dtype=float) for c in components])
-            if value.ndim == 1:
-                value = value[:, None]
-        object.__setattr__(out, f.name, value)
+        if _numeric(getattr(first, f.name)):
+            values = [np.asarray(getattr(c, f.name), dtype=float) for c in components]
+            value = np.array(np.broadcast_arrays(*values) if len({v.shape for v in values}) > 1
+                             else values)
+            object.__setattr__(out, f.name, value[:, None] if value.ndim == 1 else value)
     return out
+
+
+def law_groups(controllers: Sequence[Controller]) -> list[tuple[Controller, slice | np.ndarray]]:
+    """The rows' controllers as (controller, its rows) with one :meth:`Controller.law` each.
+
+    Rows whose controllers are of one class and equal but for their numeric fields (their
+    other fields equal, or the same object where they do not take part in equality, as a
+    bound arm) share one call, on their controllers' :func:`stack_fields`. An
+    :class:`~flexarm.controllers.base.InstantController` is never stacked: it shares a
+    call only with rows of the same object, which it evaluates row by row. A group of one
+    object (one row, or rows of the very same controller) is that controller, unstacked.
+    """
+    groups: list[list[int]] = []
+    for i, c in enumerate(controllers):
+        for rows in groups:
+            if _same_kind(controllers[rows[0]], c):
+                rows.append(i)
+                break
+        else:
+            groups.append([i])
+    out: list[tuple[Controller, slice | np.ndarray]] = []
+    for rows in groups:
+        first = controllers[rows[0]]
+        if len(rows) == 1:
+            out.append((first, slice(rows[0], rows[0] + 1)))
+        elif all(controllers[r] is first for r in rows):  # one object: nothing to stack
+            out.append((first, np.array(rows)))
+        else:
+            out.append((stack_fields([controllers[r] for r in rows]), np.array(rows)))
+    return out
+
+
+def _same_kind(a: Controller, b: Controller) -> bool:
+    """Whether two controllers can share one stacked call of their law (:func:`law_groups`)."""
+    if a is b:
+        return True
+    if (type(a) is not type(b) or isinstance(a, InstantController)
+            or not dataclasses.is_dataclass(a)):
+        return False
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if _numeric(x) and _numeric(y):
+            continue
+        if not (x is y or (f.compare and _equal(x, y))):
+            return False
+    return True
+
+
+def _equal(x: Any, y: Any) -> bool:
+    """Equality of two field values, arrays entry by entry."""
+    if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+        return bool(np.array_equal(x, y))
+    return bool(x == y)
 
 
 def _fixed_fields(component: Any) -> tuple[Any, ...]:
@@ -370,8 +441,15 @@ def _fixed_fields(component: Any) -> tuple[Any, ...]:
 
 
 def _numeric(value: Any) -> bool:
+    """A number, an array, or a tuple of numbers (what :func:`stack_fields` stacks)."""
+    if isinstance(value, tuple):
+        return bool(value) and all(_number(v) for v in value)
+    return _number(value) or isinstance(value, np.ndarray)
+
+
+def _number(value: Any) -> bool:
     return not isinstance(value, bool | np.bool_) and isinstance(
-        value, int | float | np.floating | np.integer | np.ndarray)
+        value, int | float | np.floating | np.integer)
 
 
 def same_trajectory(a: Any, b: Any) -> bool:
@@ -383,9 +461,7 @@ def same_trajectory(a: Any, b: Any) -> bool:
     for f in dataclasses.fields(a):
         if f.compare:
             x, y = getattr(a, f.name), getattr(b, f.name)
-            same = (np.array_equal(x, y) if isinstance(x, np.ndarray) or isinstance(y, np.ndarray)
-                    else x == y)
-            if not same:
+            if not _equal(x, y):
                 return False
     return True
 
@@ -399,8 +475,8 @@ def sample(blocks: Blocks, t: np.ndarray, X: np.ndarray, evaluations: int,
     run's own loop (N = 1, its stacked parameters broadcast over the S samples), with
     Pinocchio sample by sample through ``sampler`` (a :class:`~flexarm.terms.TermsPass`
     of the arm, made here if not given), and handed to the controller's
-    :meth:`~flexarm.controllers.base.Controller.outputs_stacked`; a test holds it to the
-    right-hand side. ``progress(phase, t)`` is called after every chunk of samples.
+    :meth:`~flexarm.controllers.base.Controller.law`, the right-hand side's one method.
+    ``progress(phase, t)`` is called after every chunk of samples.
     """
     plant, controller = blocks.plant, blocks.controller
     if sampler is None:
@@ -463,22 +539,23 @@ def sample(blocks: Blocks, t: np.ndarray, X: np.ndarray, evaluations: int,
 
 def _outputs(controller: Controller, obs: Observation, z: np.ndarray,
              sampler: TermsPass) -> tuple[np.ndarray, np.ndarray]:
-    """``controller.outputs_stacked`` at the samples of ``obs``.
+    """τ and the logs of ``controller.law`` at the samples of ``obs``.
 
     A law that says it reads no M, h (``reads_dynamics``) is evaluated on NaN M and h;
     where its outputs then come out non-finite, or it raises, it read them after all,
     and is evaluated again with every term (a law that reads them otherwise, by a
     comparison with NaN, is not detected: the declaration is the law's promise).
     """
-    if controller.reads_dynamics:
-        return controller.outputs_stacked(obs, z)
-    try:
-        tau, logs = controller.outputs_stacked(obs, z)
-        if np.isfinite(tau).all() and np.isfinite(logs).all():
-            return tau, logs
-    except Exception:  # evaluated again below with every term, where it raises for real
-        pass
-    return controller.outputs_stacked(replace(obs, arm=sampler.blocks(obs.q, obs.dq)), z)
+    if not controller.reads_dynamics:
+        try:
+            tau, _, logs = controller.law(obs, z)
+            if np.isfinite(tau).all() and np.isfinite(logs).all():
+                return tau, logs
+        except Exception:  # evaluated again below with every term, where it raises for real
+            pass
+        obs = replace(obs, arm=sampler.blocks(obs.q, obs.dq))
+    tau, _, logs = controller.law(obs, z)
+    return tau, logs
 
 
 def _perturbation_series(perturbations: BoundPerturbations, command: np.ndarray,

@@ -136,7 +136,7 @@ def simulate(
     noise: SensorNoise | None = None,
     disturbance: Disturbance | None = None,
     actuators: Actuators | None = None,
-    progress: Callable[[str, float, float], None] | None = None,
+    progress: Callable[[str, float, float], None] | None | bool = None,
     **changes: Any,
 ) -> SimulationResult:
     """Integrate the closed loop and sample it.
@@ -158,7 +158,7 @@ def simulate(
         progress: called as ``progress(phase, t, duration)`` with the simulated time
             reached [s]: phase ``"integrating"`` at every breakpoint and every 10 000
             right-hand-side evaluations, then ``"sampling"`` after every 10 000 output
-            samples evaluated.
+            samples evaluated; None or False for none.
         changes: fields of the settings to change (``duration=2.0, rtol=1e-6``).
 
     Raises:
@@ -175,6 +175,11 @@ def simulate(
         raise TypeError(f"simulate()'s fourth argument is the settings, a SimulationSettings, "
                         f"got {settings!r}: give duration=... (or settings=SimulationSettings"
                         f"(duration=...))")
+    if progress is False:  # simulate_many's spelling of "no progress"
+        progress = None
+    if progress is not None and not callable(progress):
+        raise TypeError(f"simulate()'s progress is a function progress(phase, t, duration) "
+                        f"or None, got {progress!r}")
     settings = settings or SimulationSettings()
     if changes:
         unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(settings)})

@@ -100,7 +100,7 @@ def test_clik_error_decays_at_rate_kappa_and_velocity_is_dq_d(arm, arm3, which):
     q0 = start(a) + 0.02  # off the reference: e(0) ≠ 0
     t = np.linspace(0.0, 2.0, 401)
     sol = solve_ivp(
-        lambda s, x: ref.velocity(observe(a, s, x), x), (0, 2.0), q0,
+        lambda s, x: ref.velocity(observe(a, s, x), x)[0], (0, 2.0), q0,
         t_eval=t, rtol=1e-11, atol=1e-12, method="DOP853",
     )
     samples = list(zip(t, sol.y.T, strict=True))
@@ -109,7 +109,7 @@ def test_clik_error_decays_at_rate_kappa_and_velocity_is_dq_d(arm, arm3, which):
     np.testing.assert_allclose(e, np.exp(-3.0 * t)[:, None] * e[0], atol=1e-8)
     # central differences of the sampled q_d: O(dt²) ≈ 1e-7 rad/s for dt = 5 ms
     fd = (sol.y[:, 2:] - sol.y[:, :-2]) / (t[2] - t[0])
-    dq = np.array([ref.velocity(observe(a, s, x), x) for s, x in samples[1:-1]])
+    dq = np.array([ref.velocity(observe(a, s, x), x)[0] for s, x in samples[1:-1]])
     np.testing.assert_allclose(fd.T, dq, atol=1e-5)
 
 
@@ -123,11 +123,11 @@ def test_joint_acceleration_is_the_derivative_of_the_velocity(arm, arm3, which):
         q = solve_ik(a, circle(t)[0], seed=start(a)) + 0.03 * rng.normal(size=a.nq)
         target = ref.target(observe(a, t, q), q)
         h = 1e-5
-        plus = ref.velocity(observe(a, t + h, q + h * target.dq), q + h * target.dq)
-        minus = ref.velocity(observe(a, t - h, q - h * target.dq), q - h * target.dq)
+        plus = ref.velocity(observe(a, t + h, q + h * target.dq), q + h * target.dq)[0]
+        minus = ref.velocity(observe(a, t - h, q - h * target.dq), q - h * target.dq)[0]
         # truncation O(h²) ~ 1e-10, rounding ~ 1e-16/h ~ 1e-11
         np.testing.assert_allclose(target.ddq, (plus - minus) / (2 * h), atol=1e-8)
-        np.testing.assert_allclose(target.dq, ref.velocity(observe(a, t, q), q), atol=1e-14)
+        np.testing.assert_allclose(target.dq, ref.velocity(observe(a, t, q), q)[0], atol=1e-14)
 
 
 def test_joint_reference_tracks_the_reference_model_along_the_note_run(runs):
@@ -167,14 +167,14 @@ def test_pd_forms_differ_only_by_the_velocity_feedforward(arm, nominal):
         obs = observe(arm, 0.0, q, dq=np.array([0.1, -0.2]), reference=reference)
         tracking = PDController().bind(nominal, None)
         regulation = PDController(form="regulation").bind(nominal, None)
-        dq_d = tracking.clik.velocity(obs, z)
+        dq_d = tracking.clik.velocity(obs, z)[0]
         np.testing.assert_allclose(
-            tracking.torque(obs, z) - regulation.torque(obs, z), 1000.0 * dq_d, atol=1e-9
+            tracking.instant(obs, z)[0] - regulation.instant(obs, z)[0], 1000.0 * dq_d, atol=1e-9
         )
     # at rest on the held point q̇_d = 0 and the two laws coincide
     obs = observe(arm, 0.0, q, reference=held)
     np.testing.assert_allclose(
-        tracking.torque(obs, q), regulation.torque(obs, q), rtol=0, atol=1e-9
+        tracking.instant(obs, q)[0], regulation.instant(obs, q)[0], rtol=0, atol=1e-9
     )
 
 
@@ -182,9 +182,9 @@ def test_pd_per_joint_gains(arm, nominal):
     q = start(arm)
     obs = observe(arm, 0.0, q)
     z = q + np.array([0.01, 0.0])
-    scalar = PDController().bind(nominal, None).torque(obs, z)
+    scalar = PDController().bind(nominal, None).instant(obs, z)[0]
     tuple_ = PDController(kp=(3025.0, 3025.0), kd=(1000.0, 1000.0)).bind(nominal, None)
-    np.testing.assert_allclose(tuple_.torque(obs, z), scalar)
+    np.testing.assert_allclose(tuple_.instant(obs, z)[0], scalar)
 
 
 # -- Spong's composite controller ----------------------------------------------------------
@@ -215,7 +215,7 @@ def test_slow_term_makes_the_rigid_model_dissipative(arm, nominal, rng):
         obs = observe(arm, t, q, dq)
         obs = Observation(**{**obs.__dict__, "dqm": dq})  # no fast torque
         target = ctrl.clik.target(obs, q_d)
-        tau_s = ctrl.torque(obs, q_d)
+        tau_s = ctrl.instant(obs, q_d)[0]
         ddq = np.linalg.solve(Mbar(q), tau_s - arm.coriolis_matrix(q, dq) @ dq)
         sigma = (dq - target.dq) + (q - q_d)
         dsigma = (ddq - target.ddq) + (dq - target.dq)
@@ -259,7 +259,7 @@ def test_adaptive_with_true_estimates_equals_exact_law(arm, nominal, rng):
     z0 = adaptive.initial_state(obs)
     assert adaptive.state_size == 2 + 22 == z0.size
     np.testing.assert_allclose(
-        adaptive.torque(obs, z0), exact.torque(obs, z0[:2]), rtol=1e-12, atol=1e-10
+        adaptive.instant(obs, z0)[0], exact.instant(obs, z0[:2])[0], rtol=1e-12, atol=1e-10
     )
 
 
@@ -324,7 +324,7 @@ def test_gain_length_is_checked_at_bind(nominal, ctrl, match):
 def test_unbound_controller_says_to_bind(arm):
     q = start(arm)
     with pytest.raises(ControllerError, match=r"not bound to a plant; call bind"):
-        PDController().torque(observe(arm, 0.0, q), q)
+        PDController().instant(observe(arm, 0.0, q), q)[0]
     with pytest.raises(ControllerError, match=r"regressor exists only"):
         SpongController().regressor  # noqa: B018
 

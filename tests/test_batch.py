@@ -24,7 +24,9 @@ from flexarm import (
 from flexarm.batch import Run, simulate_many
 from flexarm.controllers.base import (
     Controller,
+    InstantController,
     Observation,
+    law_at,
     observation_row,
     stack_observations,
 )
@@ -229,16 +231,16 @@ def test_stiff_runs_leave_the_batch(arm, path):
 
 
 @dataclass(frozen=True)
-class _Fragile(Controller):
+class _Fragile(InstantController):
     """Zero torque that fails after ``fail_after`` s (a law that breaks for one run)."""
 
     name: ClassVar[str] = "fragile"
     fail_after: float = 1e9
 
-    def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
+    def instant(self, obs: Observation, z: np.ndarray) -> tuple:
         if obs.t > self.fail_after:
             raise ControllerError(f"fragile: gave up at t = {obs.t:.3g} s")
-        return np.zeros_like(obs.q)
+        return np.zeros_like(obs.q), (), ()
 
 
 def test_a_run_that_raises_fails_alone(arm, path):
@@ -477,53 +479,76 @@ def _observations(arm, count=7):
     return plant, out
 
 
-def test_fuzzy_batch_law_is_its_torque_row_by_row(arm):
-    """Different K_v and h per run, and a second schedule (other input gains)."""
+def test_a_batch_calls_each_kind_of_law_once_and_each_row_is_its_own_law(arm):
+    """Fuzzy laws that differ in numeric parameters only (K_v, one of them per joint,
+    K_null) share one call on their stacked parameters; other input gains, another law
+    class and an instant law are calls of their own; every row is bit for bit its own
+    law at its instant alone."""
+    from flexarm.controllers import CompositeController
     from flexarm.fuzzy import InputGains
+    from flexarm.loop import law_groups
 
     plant, observations = _observations(arm)
-    laws = [FuzzyAdaptiveController(kv=20.0 + i, output_gains=OutputGains(90.0 + i, 250.0))
+    laws = [FuzzyAdaptiveController(kv=20.0 + i, null_damping=0.5 * i)
             for i in range(len(observations))]
+    laws[1] = FuzzyAdaptiveController(kv=(30.0, 40.0))
     laws[3] = FuzzyAdaptiveController(input_gains=InputGains(2.0, 0.2))
-    law = FuzzyAdaptiveController.batch_law(laws)
-    stacked = stack_observations(observations)
-    tau, dz = law(stacked, np.zeros((len(laws), 0)))
+    laws[5] = CompositeController(kp=3.0)
+    laws[6] = _Fragile()
+    laws = [c.bind(plant, None) for c in laws]
+    groups = law_groups(laws)
+    assert sorted(np.atleast_1d(np.arange(7)[rows]).tolist() for _, rows in groups) == [
+        [0, 1, 2, 4], [3], [5], [6]]
+    loop = ClosedLoop([dataclasses.replace(_blocks(plant), controller=c) for c in laws])
+    tau, dz = loop.law(stack_observations(observations), np.zeros((len(laws), 0)))
     assert dz.shape == (len(laws), 0)
     for i, (c, obs) in enumerate(zip(laws, observations, strict=True)):
-        np.testing.assert_array_equal(tau[i], c.torque(obs, np.zeros(0)))
-    # the loop default gives the same numbers
-    loop_tau, _ = Controller.batch_law.__func__(FuzzyAdaptiveController, laws)(
-        stacked, np.zeros((len(laws), 0)))
-    np.testing.assert_array_equal(tau, loop_tau)
+        np.testing.assert_array_equal(tau[i], law_at(c, obs, np.zeros(0))[0])
 
 
-def test_outputs_stacked_is_outputs(arm):
+def test_an_instant_law_on_stacked_rows_is_each_instant(arm):
     plant, observations = _observations(arm)
     stacked = stack_observations(observations)
-    z = np.zeros((len(observations), 0))
-    for controller in (FuzzyAdaptiveController(), _Fragile()):
-        a = controller.outputs_stacked(stacked, z)
-        b = controller.outputs(observations, z)
-        np.testing.assert_array_equal(a[0], b[0])
-        np.testing.assert_array_equal(a[1], b[1])
+    controller = PDController().bind(plant, None)
+    z = np.array([obs.q + 0.01 for obs in observations])  # q_d near q
+    tau, dz, logs = controller.law(stacked, z)
+    for i, obs in enumerate(observations):
+        for got, want in zip((tau[i], dz[i], logs[i]), controller.instant(obs, z[i]),
+                             strict=True):
+            np.testing.assert_array_equal(got, want)
     row = observation_row(stacked, 2)
     np.testing.assert_array_equal(row.arm.J, observations[2].arm.J)
     assert row.t == observations[2].t
 
 
-def test_stacked_gain_rows_are_the_broadcasts():
-    """stack_rows (the batch laws' K_v, h, K_p, K_d per run) is np.array of the gains each
-    broadcast to the size, to the bit: scalars, (1,) and (n,) arrays, and a wrong size
-    refused as broadcast_to refuses it."""
-    from flexarm.controllers.base import stack_rows
+def test_rows_of_one_controller_object_are_each_their_own_row(arm):
+    """One bound object in several rows (an instant law and a stacked one): a call of its
+    law on those rows, unstacked, each row the same as alone."""
+    plant, observations = _observations(arm, count=3)
+    for law in (PDController(), FuzzyAdaptiveController()):
+        loop = ClosedLoop([_blocks(plant, law)] * 3)
+        controller = loop.blocks[0].controller
+        assert len(loop.laws) == 1 and loop.laws[0][0] is controller
+        z = np.array([obs.q + 0.01 for obs in observations])[:, :controller.state_size]
+        tau, dz = loop.law(stack_observations(observations), z)
+        for i, obs in enumerate(observations):
+            np.testing.assert_array_equal(tau[i], law_at(controller, obs, z[i])[0])
+            np.testing.assert_array_equal(dz[i], law_at(controller, obs, z[i])[1])
 
-    values = [np.asarray(35.0), np.array([1.5]), np.array([0.1, -2.0]), np.asarray(1e-300)]
-    want = np.array([np.broadcast_to(v, (2,)) for v in values])
-    got = stack_rows(values, 2)
-    np.testing.assert_array_equal(got, want)
-    assert got.dtype == want.dtype and got.shape == (4, 2)
-    with pytest.raises(ValueError):
-        stack_rows([np.array([1.0, 2.0, 3.0])], 2)
+
+def test_stacked_fields_are_the_broadcasts():
+    """stack_fields (a batch's per-run gains) is np.array of each run's value broadcast
+    to the common shape, to the bit: scalars, tuples and (n,) arrays; scalars alone
+    become a column."""
+    from flexarm.loop import stack_fields
+
+    laws = [FuzzyAdaptiveController(kv=35.0), FuzzyAdaptiveController(kv=(1.5, -0.0)),
+            FuzzyAdaptiveController(kv=1e-300)]
+    stacked = stack_fields(laws)
+    want = np.array([np.broadcast_to(np.asarray(c.kv, float), (2,)) for c in laws])
+    np.testing.assert_array_equal(stacked.kv, want)
+    assert stacked.kv.shape == (3, 2) and stacked.null_damping.shape == (3, 1)
+    assert stacked.schedule is laws[0].schedule and laws[0].kv == 35.0
 
 
 def test_the_method_and_why_are_named_alike_alone_and_in_a_batch(arm, path):
@@ -586,23 +611,21 @@ def test_circle_sample_is_call_bit_for_bit():
 @dataclass(frozen=True)
 class _Sloppy(Controller):
     """Zero torque whose own code raises a plain Python error: in its first evaluation
-    (``at_start``) or in its logs at the samples."""
+    (``at_start``) or on the many rows of the samples (one run's right-hand side is one
+    row)."""
 
     name: ClassVar[str] = "sloppy"
     at_start: bool = False
 
-    def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
+    def law(self, obs: Observation, z: np.ndarray) -> tuple:
         if self.at_start:
             raise ValueError("sloppy: no torque at the start")
-        return np.zeros_like(obs.q)
+        if len(z) > 1:
+            raise ZeroDivisionError("sloppy: a log divided by zero")
+        return np.zeros_like(obs.q), np.zeros((len(z), 0)), np.zeros((len(z), 1))
 
     def log_names(self, plant):
         return ("ratio",)
-
-    def log(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        if np.size(obs.t) and float(np.max(obs.t)) > 0.5:
-            raise ZeroDivisionError("sloppy: a log divided by zero")
-        return np.zeros(1)
 
 
 def test_a_law_that_raises_outside_the_integration_fails_its_run_alone(arm, path):

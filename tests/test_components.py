@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from flexarm import FuzzyAdaptiveController, PDController, simulate, square
-from flexarm.controllers import CONTROLLERS, Controller, Observation
+from flexarm.controllers import CONTROLLERS, Controller, InstantController, Observation
 from flexarm.errors import ControllerError, ScenarioError
 from flexarm.joints import JOINT_MODELS
 from flexarm.keys import KEYS_BEGIN, KEYS_END, keys_markdown
@@ -84,7 +84,7 @@ def test_per_axis_gains_are_checked_against_the_task(nominal):
 
 @dataclass(frozen=True)
 class _BrokenLogs(Controller):
-    """Promises two logged values, returns none (the crash a user met after 60 s)."""
+    """Promises two logged values, returns ``extra`` (the crash a user met after 60 s)."""
 
     name: ClassVar[str] = "broken_logs"
     extra: int = 0
@@ -92,47 +92,54 @@ class _BrokenLogs(Controller):
     def log_names(self, plant):
         return ("a", "b")
 
-    def log(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        return np.zeros(self.extra)
-
-    def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        return np.zeros_like(obs.q)
+    def law(self, obs: Observation, z: np.ndarray) -> tuple:
+        rows = len(z)
+        return np.zeros_like(obs.q), np.zeros((rows, 0)), np.zeros((rows, self.extra))
 
 
 @dataclass(frozen=True)
-class _WrongTorque(Controller):
+class _WrongTorque(InstantController):
     name: ClassVar[str] = "wrong_torque"
 
-    def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        return np.zeros(3)
+    def instant(self, obs: Observation, z: np.ndarray) -> tuple:
+        return np.zeros(3), (), ()
 
 
 @dataclass(frozen=True)
-class _WrongState(Controller):
+class _WrongState(InstantController):
     name: ClassVar[str] = "wrong_state"
     state_size: ClassVar[int] = 2
 
     def initial_state(self, obs: Observation) -> np.ndarray:
         return np.zeros(1)
 
-    def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
+    def instant(self, obs: Observation, z: np.ndarray) -> tuple:
+        return np.zeros_like(obs.q), np.zeros(2), ()
+
+
+@dataclass(frozen=True)
+class _NoTuple(Controller):
+    name: ClassVar[str] = "no_tuple"
+
+    def law(self, obs: Observation, z: np.ndarray) -> np.ndarray:
         return np.zeros_like(obs.q)
 
 
 @pytest.mark.parametrize(("ctrl", "match"), [
-    (_BrokenLogs(), r"controller 'broken_logs' \(.*Counting\): log_names promises 2 values "
-                    r"\(a, b\) but log returns 0"),
-    (_BrokenLogs(extra=3), r"log_names promises 2 values \(a, b\) but log returns 3"),
-    (_WrongTorque(), r"'wrong_torque' .*torque has shape \(3,\), expected \(2,\)"),
+    (_BrokenLogs(), r"controller 'broken_logs' \(.*Counting\): law's logs has shape \(1, 0\), "
+                    r"expected \(1, 2\) for one row \(log_names: a, b\)"),
+    (_BrokenLogs(extra=3), r"logs has shape \(1, 3\), expected \(1, 2\)"),
+    (_WrongTorque(), r"'wrong_torque' .*torque has shape \(1, 3\), expected \(1, 2\)"),
     (_WrongState(), r"initial_state has shape \(1,\), but state_size is 2"),
+    (_NoTuple(), r"'no_tuple' .*law must return \(tau, dz, logs\), got ndarray"),
 ])
 def test_the_controller_contract_is_checked_before_integration(nominal, ctrl, match):
     calls = []
 
     class Counting(type(ctrl)):  # type: ignore[misc, valid-type]
-        def torque(self, obs, z):
-            calls.append(obs.t)
-            return super().torque(obs, z)
+        def law(self, obs, z):
+            calls.append(float(np.max(obs.t)))
+            return super().law(obs, z)
 
     with pytest.raises(ControllerError, match=match):
         simulate(nominal, Counting(**ctrl.__dict__), square(duration=60.0))
@@ -248,8 +255,8 @@ def test_keys_escape_a_bar_in_a_meaning(monkeypatch):
         name: ClassVar[str] = "pipe"
         kv: float = parameter(1.0, "N·m·s/rad", "K_v, either 1 | 2", bound="positive")
 
-        def torque(self, obs, z):
-            return np.zeros(obs.q.size)
+        def law(self, obs, z):
+            return np.zeros_like(obs.q), np.zeros((len(z), 0)), np.zeros((len(z), 0))
 
     monkeypatch.setitem(CONTROLLERS._classes, "pipe", Pipe)
     table = keys_markdown().split('**controller.kind = "pipe"**')[1].split("\n\n")[1]

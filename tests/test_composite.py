@@ -7,6 +7,7 @@ import pytest
 
 from flexarm import CompositeController, FuzzyAdaptiveController, simulate, square
 from flexarm.controllers import Observation
+from flexarm.controllers.base import law_at
 from flexarm.errors import ControllerError, ScenarioError
 from flexarm.scenario import Scenario, load_scenario
 
@@ -24,10 +25,10 @@ def test_the_fuzzy_law_is_eq_11_with_its_gains_of_the_moment(arm, nominal, rng):
     fuzzy = FuzzyAdaptiveController().bind(nominal, None)
     for _ in range(5):
         obs = observation(arm, rng)
-        tau, logs = fuzzy.torque_and_log(obs, np.zeros(0))
+        tau, _, logs = law_at(fuzzy, obs, np.zeros(0))
         kp, kd = logs[4:6], logs[6:8]
         constant = CompositeController(kp=tuple(kp), kd=tuple(kd)).bind(nominal, None)
-        np.testing.assert_allclose(constant.torque(obs, np.zeros(0)), tau, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(law_at(constant, obs, np.zeros(0))[0], tau, rtol=0, atol=1e-12)
         e = obs.error
         by_hand = obs.arm.J.T @ (kp * e[:2] + kd * e[2:]) + 35.0 * (obs.dq - obs.dqm)
         np.testing.assert_allclose(tau, by_hand, rtol=0, atol=1e-12)

@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from flexarm import FuzzyAdaptiveController, PassiveController, simulate, square
+from flexarm import FuzzyAdaptiveController, InstantController, PassiveController, simulate, square
 from flexarm.batch import Run, simulate_many
 from flexarm.errors import (
     EvaluationBudgetError,
@@ -24,11 +24,11 @@ from flexarm.settings import SimulationSettings
 DURATION = 2.0
 
 
-class Relay(PassiveController):
+class Relay(InstantController):
     """τ = −50 sign(q̇_m) (+5 N·m on joint 1): ~1.1e-7 s per evaluation (test_simulate.py)."""
 
-    def torque(self, obs, z):
-        return -50.0 * np.sign(obs.dqm) + np.array([5.0, 0.0])
+    def instant(self, obs, z):
+        return -50.0 * np.sign(obs.dqm) + np.array([5.0, 0.0]), (), ()
 
 
 @pytest.fixture(scope="module")

@@ -32,7 +32,7 @@ def test_without_adaptation_it_is_the_fixed_gain_law(nominal, rng):
         obs = random_observation(nominal, rng)
         z = law.initial_state(obs)
         # even a state moved away from K_0 is not adapted further
-        tau, dz = law.torque_and_derivative(obs, z)
+        tau, dz, _ = law.instant(obs, z)
         e = obs.error
         expected = obs.arm.J.T @ (17.0 * (e[:2] + 0.7 * e[2:])) + 30.0 * (obs.dq - obs.dqm)
         np.testing.assert_allclose(tau, expected, rtol=1e-13, atol=1e-12)
@@ -57,7 +57,7 @@ def test_adaptation_law_is_sac_with_sigma_modification(nominal, rng):
                          alpha=0.5).bind(nominal, square())
     obs = random_observation(nominal, rng)
     z = law.initial_state(obs) + rng.normal(0, 1, 20)
-    tau, dz = law.torque_and_derivative(obs, z)
+    tau, dz, _ = law.instant(obs, z)
     e = obs.error
     e_z = e[:2] + 0.5 * e[2:]
     r = np.concatenate([e_z, obs.y_ref, obs.p_d, obs.v_d])

@@ -29,7 +29,7 @@ from flexarm import (
     square,
 )
 from flexarm.arm import ArmTerms
-from flexarm.controllers.base import Observation, observation_row
+from flexarm.controllers.base import Observation, law_at, observation_row
 from flexarm.errors import FuzzyError, SimulationError
 from flexarm.fuzzy import (
     Gauss,
@@ -273,7 +273,7 @@ def _reference_rhs(loop, t, x):
         kp = lam_p * c.schedule.output_gains.position
         kd = lam_d * c.schedule.output_gains.velocity
         tau = obs.arm.J.T @ (kp * e[:m] + kd * e[m:]) + np.asarray(c.kv) * (dq - dqm)
-        dz = controller.state_derivative(obs, z)
+        dz = np.zeros(0)
     else:
         tau, dz = _separate_torque_and_derivative(controller, obs, z)
     dx_plant = plant.derivative(x_plant, tau, obs.arm)
@@ -286,13 +286,13 @@ def _separate_torque_and_derivative(c, obs, z):
     n = c.clik.n
     if isinstance(c, PDController):
         q_d = z[:n]
-        tau = c.kp * (q_d - obs.qm) + c.kd * (c.clik.velocity(obs, q_d) - obs.dqm)
-        return tau, c.clik.velocity(obs, q_d)
+        tau = c.kp * (q_d - obs.qm) + c.kd * (c.clik.velocity(obs, q_d)[0] - obs.dqm)
+        return tau, c.clik.velocity(obs, q_d)[0]
     target = c.clik.target(obs, z[:n])
     slow, sigma, _ = c._slow(obs, target, z[n:])
     tau = slow - c.kd * sigma + c.kv * (obs.dq - obs.dqm)
     if not c.adaptive:
-        return tau, c.clik.velocity(obs, z[:n])
+        return tau, c.clik.velocity(obs, z[:n])[0]
     target = c.clik.target(obs, z[:n])
     _, sigma, Y = c._slow(obs, target, z[n:])
     return tau, np.concatenate([target.dq, -c.adaptation_gain * (Y.T @ sigma)])
@@ -346,7 +346,7 @@ def test_sampled_outputs_equal_the_right_hand_sides_functions(nominal):
                                                loop.terms(x[:, :2], x[:, 2:4])), 0)
         np.testing.assert_array_equal(run.position[i], obs.arm.position)
         np.testing.assert_array_equal(run.y[i], obs.y)
-        np.testing.assert_allclose(run.tau[i], controller.torque(obs, np.zeros(0)), rtol=0,
+        np.testing.assert_allclose(run.tau[i], law_at(controller, obs, np.zeros(0))[0], rtol=0,
                                    atol=1e-12)
 
 

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from flexarm import FlexibleJointArm, LinearJoints, PassiveController, load_arm, simulate
+from flexarm import (
+    FlexibleJointArm,
+    InstantController,
+    LinearJoints,
+    PassiveController,
+    load_arm,
+    simulate,
+)
 from flexarm.errors import JointModelError
 
 
@@ -121,9 +128,9 @@ def rigid_response(arm, jm, tau, q0, duration):
     return sol.sol
 
 
-class ConstantTorque(PassiveController):
-    def torque(self, obs, z):
-        return np.array([20.0, -5.0])
+class ConstantTorque(InstantController):
+    def instant(self, obs, z):
+        return np.array([20.0, -5.0]), (), ()
 
 
 def test_very_stiff_springs_recover_the_rigid_arm(arm):

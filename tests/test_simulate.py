@@ -9,7 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexarm import FuzzyAdaptiveController, PassiveController, ReferenceModel, simulate, square
+from flexarm import (
+    FuzzyAdaptiveController,
+    InstantController,
+    PassiveController,
+    ReferenceModel,
+    simulate,
+    square,
+)
 from flexarm.errors import SimulationError, TrajectoryError
 from flexarm.ik import solve_ik
 from flexarm.metrics import evaluate
@@ -87,9 +94,9 @@ def test_both_reference_forms_run(nominal):
     assert np.max(np.abs(r.y_ref[-500:, 2:])) < 6e-3
 
 
-class Exploding(PassiveController):
-    def torque(self, obs, z):
-        return 1e9 * np.exp(obs.t * 50) * np.ones(2)
+class Exploding(InstantController):
+    def instant(self, obs, z):
+        return 1e9 * np.exp(obs.t * 50) * np.ones(2), (), ()
 
 
 def test_divergence_reports_time_and_state(nominal):
@@ -165,11 +172,11 @@ def test_a_piece_that_ends_beyond_bounds_stops_the_run(nominal, monkeypatch):
         simulate(nominal, FuzzyAdaptiveController(), square(), duration=20.0, method="LSODA")
 
 
-class Relay(PassiveController):
+class Relay(InstantController):
     """τ = −50 sign(q̇_m) (+5 N·m on joint 1): slides on q̇_m = 0, a discontinuous RHS."""
 
-    def torque(self, obs, z):
-        return -50.0 * np.sign(obs.dqm) + np.array([5.0, 0.0])
+    def instant(self, obs, z):
+        return -50.0 * np.sign(obs.dqm) + np.array([5.0, 0.0]), (), ()
 
 
 def test_step_size_collapse_stops_the_run(nominal):
@@ -225,10 +232,11 @@ def test_ik_solves_the_positive_elbow_branch(arm):
     assert q[1] == pytest.approx(np.arccos((6.3**2 * 2 - 2 * 4.5**2) / (2 * 4.5**2)), abs=1e-9)
 
 
-def test_batched_outputs_equal_the_sample_by_sample_loop(nominal_run, nominal):
-    """The fuzzy controller's vectorised output pass against the base class's loop."""
-    from flexarm.controllers.base import Controller
+def test_the_law_on_stacked_samples_is_the_law_instant_by_instant(nominal_run, nominal):
+    """The fuzzy law on the stacked observation of many samples against the same law at
+    each instant alone (a row depends on its own row only), and against the run's τ."""
     from flexarm.controllers.base import Observation as Obs
+    from flexarm.controllers.base import law_at, stack_observations
 
     ctrl = FuzzyAdaptiveController()
     arm = nominal.arm
@@ -240,12 +248,11 @@ def test_batched_outputs_equal_the_sample_by_sample_loop(nominal_run, nominal):
             p_d=r.p_d[i], v_d=r.v_d[i])
         for i in idx
     ]
-    Z = np.zeros((idx.size, 0))
-    fast = ctrl.outputs(observations, Z)
-    loop = Controller.outputs(ctrl, observations, Z)
-    np.testing.assert_allclose(fast[0], loop[0], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(fast[1], loop[1], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(fast[0], r.tau[idx], atol=1e-12)
+    tau, _, logs = ctrl.law(stack_observations(observations), np.zeros((idx.size, 0)))
+    alone = [law_at(ctrl, obs, np.zeros(0)) for obs in observations]
+    np.testing.assert_array_equal(tau, [a[0] for a in alone])
+    np.testing.assert_array_equal(logs, [a[2] for a in alone])
+    np.testing.assert_allclose(tau, r.tau[idx], atol=1e-12)
 
 
 @pytest.mark.parametrize("arm_kind", ["note", "three-link in vertical gravity"])
@@ -279,7 +286,8 @@ def test_laws_that_read_no_dynamics_give_the_same_outputs_without_them(nominal, 
             terms = rows.blocks(run.q, run.dq, kinematics=kinematics)
             obs = Observation(run.t, run.q, run.dq, run.qm, run.dqm, terms, run.y_ref,
                               np.zeros_like(run.y_ref), run.p_d, run.v_d)
-            return controller.outputs_stacked(obs, run.z)
+            tau, _, logs = controller.law(obs, run.z)
+            return tau, logs
 
         full, kinematic = outputs(False), outputs(True)
         if cls.reads_dynamics:
@@ -292,31 +300,33 @@ def test_laws_that_read_no_dynamics_give_the_same_outputs_without_them(nominal, 
     assert {"fuzzy", "composite", "pd", "msac", "passive"} <= set(checked)
 
 
-def test_reads_dynamics_is_not_inherited(nominal):
-    """A subclass reads M and h unless its own body says otherwise; one that says so
-    wrongly, with NaN outputs or an error at the samples, gets them evaluated again with
-    every term (the same as the right-hand sides', not NaN nor a ValueError)."""
+def test_a_law_that_reads_dynamics_wrongly_is_evaluated_again_at_the_samples(nominal):
+    """A law that says it reads no M, h but does, with NaN outputs or an error at the
+    samples, gets them evaluated again with every term (the same as the right-hand
+    sides', not NaN nor a ValueError)."""
     from flexarm.controllers import PDController
 
     class WithH(PDController):  # PD says False; this law adds a share of h
-        def torque(self, obs, z):
-            return super().torque(obs, z) + 1e-3 * obs.arm.h
+        reads_dynamics = True
+
+        def instant(self, obs, z):
+            tau, dz, logs = super().instant(obs, z)
+            return tau + 1e-3 * obs.arm.h, dz, logs
 
     class Wrong(WithH):
         reads_dynamics = False
 
     class Raises(PDController):  # reads M through a solver that refuses NaN
-        reads_dynamics = False
-
-        def torque(self, obs, z):
+        def instant(self, obs, z):
             import scipy.linalg
 
-            return super().torque(obs, z) + 1e-6 * scipy.linalg.solve(obs.arm.M, obs.arm.h)
+            tau, dz, logs = super().instant(obs, z)
+            return tau + 1e-6 * scipy.linalg.solve(obs.arm.M, obs.arm.h), dz, logs
 
     class RaisesRight(Raises):
-        pass
+        reads_dynamics = True
 
-    assert not PDController.reads_dynamics and WithH.reads_dynamics
+    assert not PDController.reads_dynamics and not Raises.reads_dynamics
     for wrong_law, right_law in ((Wrong, WithH), (Raises, RaisesRight)):
         right, wrong = (simulate(nominal, law(), square(), duration=1.0)
                         for law in (right_law, wrong_law))
@@ -405,6 +415,11 @@ def test_a_run_of_the_wrong_kinds_is_one_line_naming_what_was_given(nominal):
     with pytest.raises(TypeError, match="unexpected keyword argument 'duraton'; the settings "
                                         "are duration, rtol"):
         simulate(nominal, FuzzyAdaptiveController(), square(), duraton=1.0)
+    with pytest.raises(TypeError, match=r"progress is a function progress\(phase, t, "
+                                        r"duration\) or None, got True"):
+        simulate(nominal, FuzzyAdaptiveController(), square(), duration=0.1, progress=True)
+    quiet = simulate(nominal, FuzzyAdaptiveController(), square(), duration=0.1, progress=False)
+    assert quiet.t[-1] == 0.1  # False, simulate_many's "no progress", is None here
     with pytest.raises(SimulationSettingsError, match="singularity_margin must be a finite "
                                                       "number >= 0, got -1"):
         SimulationSettings(singularity_margin=-1)

@@ -8,7 +8,13 @@ composite law) share the desired joint trajectory of :mod:`.joint_reference`.
 
 import sys
 
-from flexarm.controllers.base import CONTROLLERS, Controller, Observation, check_contract
+from flexarm.controllers.base import (
+    CONTROLLERS,
+    Controller,
+    InstantController,
+    Observation,
+    check_contract,
+)
 from flexarm.controllers.composite import CompositeController, TaskComposite
 from flexarm.controllers.fuzzy import FuzzyAdaptiveController
 from flexarm.controllers.joint_reference import JointReference, JointSpaceController
@@ -25,6 +31,7 @@ __all__ = [
     "CompositeController",
     "Controller",
     "FuzzyAdaptiveController",
+    "InstantController",
     "JointReference",
     "JointSpaceController",
     "MSACController",

@@ -1,22 +1,25 @@
 """What every controller is: a map from (time, measured state, reference) to motor torque.
 
-The simulator builds an :class:`Observation` once per right-hand-side evaluation and asks
-the controller for τ and, for adaptive laws, the derivative of its internal state z.
-Logging happens once per output sample, after integration, through :meth:`Controller.log`;
-validation of the plant happens once, in :meth:`Controller.bind`, and the controller's
+A controller is one method, :meth:`Controller.law`: from the stacked :class:`Observation`
+of N rows and their internal states z, the motor torques τ, the derivative ż of an
+adaptive law's state and the logged quantities, all at once. The closed loop
+(:mod:`flexarm.loop`) calls it for the right-hand side of N runs and for the output
+samples of one run, so a law has one evaluation path. A law written for one instant
+subclasses :class:`InstantController` and implements :meth:`InstantController.instant`.
+Validation of the plant happens once, in :meth:`Controller.bind`, and the controller's
 contract (sizes of its state, torque and logs) is checked once by :func:`check_contract`
 before any integration starts.
 
-Every controller declares its gains on its own fields (:mod:`flexarm.parameters`) and
-registers itself in :data:`CONTROLLERS` by its ``name``; one spelling serves every law:
-``kp``, ``kd`` for the proportional and derivative gains of the slow term, ``kv`` for
-the fast term's damping K_v (q̇ − q̇_m).
+Every controller declares its gains on its own fields (:mod:`flexarm.parameters`),
+checked when it is made, and registers itself in :data:`CONTROLLERS` by its ``name``; one
+spelling serves every law: ``kp``, ``kd`` for the proportional and derivative gains of
+the slow term, ``kv`` for the fast term's damping K_v (q̇ − q̇_m).
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -24,6 +27,7 @@ import numpy as np
 
 from flexarm.arm import ArmTerms
 from flexarm.errors import ControllerError
+from flexarm.parameters import check_parameters
 from flexarm.registry import Registry
 
 if TYPE_CHECKING:
@@ -73,8 +77,8 @@ class Observation:
 def stack_observations(observations: Sequence[Observation]) -> Observation:
     """Many observations as one whose arrays have a leading axis N (t becomes (N,)).
 
-    The stacked form is what the batched methods read (:meth:`Controller.outputs_stacked`,
-    :meth:`Controller.batch_law`): N instants of one run, or one instant of N runs.
+    The stacked form is what :meth:`Controller.law` reads: N instants of one run, or one
+    instant of N runs.
     """
     arms = [obs.arm for obs in observations]
     fields: dict[str, Any] = {
@@ -94,31 +98,27 @@ def observation_row(obs: Observation, i: int) -> Observation:
                        obs.y_ref[i], obs.dy_ref[i], obs.p_d[i], obs.v_d[i])
 
 
-def stack_rows(values: Sequence[Any], size: int) -> np.ndarray:
-    """Per-run gains, each a scalar or ``size`` values, as the rows of one (N, size) array.
-
-    The float values of ``np.array([np.broadcast_to(v, (size,)) for v in values])`` for
-    the callers' gains (float scalars, (1,) or (size,) float arrays; a row of another
-    length raises ValueError), by one row assignment per run, ~10× cheaper than a
-    ``broadcast_to`` each: a batch stacks its laws' gains again whenever runs leave it.
-    """
-    out = np.empty((len(values), size))
-    for i, value in enumerate(values):
-        out[i] = value
-    return out
+def observation_rows(obs: Observation, rows: slice | np.ndarray) -> Observation:
+    """The rows ``rows`` (a slice or an index array) of a stacked observation, stacked."""
+    a = obs.arm
+    t = np.asarray(obs.t)[rows]
+    return Observation(t, obs.q[rows], obs.dq[rows], obs.qm[rows], obs.dqm[rows],  # type: ignore[arg-type]
+                       ArmTerms(a.M[rows], a.h[rows], a.J[rows], a.position[rows],
+                                a.velocity[rows]),
+                       obs.y_ref[rows], obs.dy_ref[rows], obs.p_d[rows], obs.v_d[rows])
 
 
-#: τ (N, n) and ż (N, state_size) of N runs from their stacked observation and states
-#: (:meth:`Controller.batch_law`).
-BatchLaw = Callable[[Observation, np.ndarray], tuple[np.ndarray, np.ndarray]]
+#: What :meth:`Controller.law` returns: τ (N, n), ż (N, state_size), logs (N, k).
+Outputs = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 class Controller(ABC):
-    """Base of all controllers.
+    """Base of all controllers: one method, :meth:`law`, on N stacked rows.
 
-    Subclasses are frozen dataclasses of their parameters; they implement
-    :meth:`torque` and, if adaptive, set ``state_size`` and implement
-    :meth:`initial_state` and :meth:`state_derivative`.
+    Subclasses are frozen dataclasses of their declared parameters
+    (:mod:`flexarm.parameters`), checked here when an instance is made (a subclass with
+    its own ``__post_init__`` calls this one). A law written for one instant subclasses
+    :class:`InstantController` instead.
 
     Attributes:
         name: short name used on the command line and in output folders.
@@ -128,15 +128,13 @@ class Controller(ABC):
             law that makes the closed loop stiff names an implicit or switching method).
         reads_dynamics: whether the law reads ``obs.arm.M`` or ``obs.arm.h``. Where it
             does not (False), the observations of the output samples, taken after the
-            integration, carry them as NaN, and Pinocchio computes only the kinematics
-            there (about half the cost: docs/performance.md, fifth pass). The right-hand sides
-            always have every term: the plant needs them. Not inherited: True for every
-            class whose own body does not set it (a subclass of a law that reads neither
-            may read them). A test holds every registered law that says False to the
-            same outputs either way. A law that says False wrongly and so gets
-            non-finite outputs at the samples, or raises there, is evaluated again with
-            every term; one that reads them otherwise (a comparison with NaN) is not
-            detected.
+            integration, carry them as NaN and Pinocchio computes only the kinematics
+            there (about half the cost). The right-hand sides always have every term:
+            the plant needs them. Inherited like any class attribute: a subclass that
+            reads M or h where its parent does not says True. A law that says False
+            wrongly and so gets non-finite outputs at the samples, or raises there, is
+            evaluated again with every term; one that reads them otherwise (a comparison
+            with NaN) is not detected.
     """
 
     name: ClassVar[str] = "controller"
@@ -144,10 +142,9 @@ class Controller(ABC):
     integration_method: ClassVar[str] = "RK45"
     reads_dynamics: ClassVar[bool] = True
 
-    def __init_subclass__(cls, **kwargs: Any) -> None:
-        super().__init_subclass__(**kwargs)
-        if "reads_dynamics" not in cls.__dict__:  # not inherited (see the class docstring)
-            cls.reads_dynamics = True
+    def __post_init__(self) -> None:
+        """Check the declared parameters (:func:`~flexarm.parameters.check_parameters`)."""
+        check_parameters(self, ControllerError, f"{self.name}.")
 
     def bind(self, plant: FlexibleJointArm, trajectory: Trajectory | None) -> Controller:
         """Check the controller fits the plant and precompute what it needs.
@@ -158,87 +155,51 @@ class Controller(ABC):
         return self
 
     def log_names(self, plant: FlexibleJointArm) -> tuple[str, ...]:
-        """Names of the quantities :meth:`log` returns for this plant, in order."""
+        """Names of the logged quantities of :meth:`law` for this plant, in order."""
         return ()
 
     def initial_state(self, obs: Observation) -> np.ndarray:
-        """Internal state z at t = 0 (empty for static laws)."""
+        """Internal state z at t = 0 (empty for static laws), from one instant's ``obs``."""
         return np.zeros(self.state_size)
 
     @abstractmethod
-    def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        """Motor torque τ [N·m], shape (n,)."""
+    def law(self, obs: Observation, z: np.ndarray) -> Outputs:
+        """(τ [N·m] (N, n), ż (N, state_size), logs (N, len(log_names))) of N rows.
 
-    def state_derivative(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        """ż of the internal state (empty for static laws)."""
-        return np.zeros(self.state_size)
-
-    def torque_and_derivative(
-        self, obs: Observation, z: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(:meth:`torque`, :meth:`state_derivative`) together, for the right-hand side.
-
-        The simulator calls this for a controller with internal state. Override where
-        the two share work (the joint-space baselines' q̇_d, q̈_d and regressor), so it
-        is done once per evaluation.
+        ``obs`` is stacked (:func:`stack_observations`): row i is one instant, of one run
+        (the output samples) or of N runs (a batch's right-hand side), and ``z`` is
+        (N, state_size). Row i of every result depends on row i alone. Where the runs of
+        a batch have controllers that differ only in numeric parameters, the closed loop
+        calls :meth:`law` once, on a controller whose numeric fields are stacked per row
+        (:func:`flexarm.loop.stack_fields`: a scalar becomes (N, 1), k values (N, k)): a
+        law's arithmetic on its parameters broadcasts against the rows.
         """
-        return self.torque(obs, z), self.state_derivative(obs, z)
 
-    def log(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        """Values of the logged quantities :meth:`log_names` at this instant."""
-        return np.zeros(0)
 
-    def torque_and_log(self, obs: Observation, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(:meth:`torque`, :meth:`log`) together at one instant.
+class InstantController(Controller):
+    """A controller written for one instant: :meth:`instant`, looped over the rows.
 
-        Override where the two share work (the fuzzy gains), so it is done once.
+    The simple way to write a law (the plugin example, the joint-space baselines): the
+    closed loop never stacks its parameters, each row is evaluated by its own run's
+    controller.
+    """
+
+    @abstractmethod
+    def instant(self, obs: Observation, z: np.ndarray) -> tuple[Any, Any, Any]:
+        """(τ [N·m] (n,), ż (state_size,), logs (len(log_names),)) at one instant.
+
+        ``obs`` is one instant (``t`` a float, ``q`` (n,), ...) and ``z`` is
+        (state_size,); ż and the logs may be ``()`` where there are none.
         """
-        return self.torque(obs, z), self.log(obs, z)
 
-    def outputs(
-        self, observations: Sequence[Observation], Z: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Torques (N, n) and logs (N, len(log_names)) at all output samples.
-
-        The simulator calls this once after integration. The default loops over
-        :meth:`torque_and_log`; a controller may vectorise it, provided the result is the
-        same (tested).
-        """
-        pairs = [self.torque_and_log(obs, z) for obs, z in zip(observations, Z, strict=True)]
-        n_logs = pairs[0][1].size if pairs else 0
-        tau = np.array([p[0] for p in pairs])
-        logs = np.array([p[1] for p in pairs]).reshape(len(pairs), n_logs)
-        return tau, logs
-
-    def outputs_stacked(self, obs: Observation, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`outputs` from one stacked observation of N instants (the batch's sampling).
-
-        The default takes the rows apart and calls :meth:`outputs`; a controller whose
-        ``outputs`` works on arrays overrides it (and ``outputs`` stacks and calls it).
-        """
-        return self.outputs([observation_row(obs, i) for i in range(np.size(obs.t))], Z)
-
-    @classmethod
-    def batch_law(cls, controllers: Sequence[Controller]) -> BatchLaw:
-        """τ and ż of many runs at once, run i by ``controllers[i]`` (all bound, this class).
-
-        The closed loop (:class:`flexarm.loop.ClosedLoop`) evaluates the right-hand sides
-        of all its rows together and calls the returned function with their stacked observation
-        (:func:`stack_observations`; row i is run i's instant, each run at its own time)
-        and states Z (N, state_size). The default is a loop over
-        :meth:`torque_and_derivative`, correct for every law; a law whose maths works on
-        arrays returns a vectorised function, provided row i is exactly what
-        ``controllers[i].torque_and_derivative`` gives and does not depend on the other
-        rows (tested bit for bit).
-        """
-        laws = list(controllers)
-
-        def loop(obs: Observation, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            pairs = [law.torque_and_derivative(observation_row(obs, i), Z[i])
-                     for i, law in enumerate(laws)]
-            return np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
-
-        return loop
+    def law(self, obs: Observation, z: np.ndarray) -> Outputs:
+        """:meth:`instant` row by row, stacked."""
+        if len(z) == 1:  # a run's right-hand side: the one row, without a list to stack
+            one = self.instant(observation_row(obs, 0), z[0])
+            return tuple(np.asarray(v, dtype=float).reshape(1, -1) for v in one)  # type: ignore[return-value]
+        rows = [self.instant(observation_row(obs, i), z[i]) for i in range(len(z))]
+        return tuple(np.array([r[k] for r in rows], dtype=float).reshape(len(rows), -1)  # type: ignore[return-value]
+                     for k in range(3))
 
 
 #: Controllers by name (``controller.kind`` in a scenario, ``flexarm simulate
@@ -248,34 +209,42 @@ CONTROLLERS: Registry[type[Controller]] = Registry(
     "flexarm.controllers", "controller", ControllerError)
 
 
+def law_at(controller: Controller, obs: Observation, z: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(τ (n,), ż (state_size,), logs) of :meth:`Controller.law` at one instant ``obs``."""
+    tau, dz, logs = controller.law(stack_observations([obs]), np.asarray(z).reshape(1, -1))
+    return tau[0], dz[0], logs[0]
+
+
 def check_contract(controller: Controller, plant: FlexibleJointArm, obs: Observation,
                    z: np.ndarray) -> None:
     """Check a bound controller keeps its own promises, once, before integration.
 
-    The internal state has ``state_size`` entries, the torque and the state derivative
-    have the plant's and the state's sizes, and :meth:`Controller.log` returns one value
-    per name of :meth:`Controller.log_names`, all finite at the start.
+    The internal state has ``state_size`` entries and :meth:`Controller.law` on the one
+    row of ``obs`` (stacked) returns a torque of the plant's size, a state derivative of
+    the state's and one log per name of :meth:`Controller.log_names`, τ and ż finite.
 
     Raises:
         ControllerError: naming the controller and what does not agree.
     """
     who = f"controller {controller.name!r} ({type(controller).__qualname__})"
-    n = plant.n
     state = np.asarray(z)
     if state.shape != (controller.state_size,):
         raise ControllerError(f"{who}: initial_state has shape {state.shape}, but state_size "
                               f"is {controller.state_size}")
-    tau, dz = controller.torque_and_derivative(obs, z)
-    for what, value, size in (("torque", tau, n), ("state_derivative", dz, state.size)):
-        shape = np.shape(value)
-        if shape != (size,):
-            raise ControllerError(f"{who}: {what} has shape {shape}, expected ({size},)")
     names = controller.log_names(plant)
-    logs = np.asarray(controller.outputs([obs], state.reshape(1, -1))[1])
-    if logs.shape != (1, len(names)):
-        raise ControllerError(
-            f"{who}: log_names promises {len(names)} values ({', '.join(names) or 'none'}) but "
-            f"log returns {logs.size}")
+    outputs = controller.law(stack_observations([obs]), state.reshape(1, -1))
+    if not isinstance(outputs, tuple) or len(outputs) != 3:
+        raise ControllerError(f"{who}: law must return (tau, dz, logs), got "
+                              f"{type(outputs).__name__}")
+    for what, value, size in (("torque", outputs[0], plant.n),
+                              ("state derivative", outputs[1], state.size),
+                              ("logs", outputs[2], len(names))):
+        shape = np.shape(value)
+        if shape != (1, size):
+            hint = f" (log_names: {', '.join(names) or 'none'})" if what == "logs" else ""
+            raise ControllerError(f"{who}: law's {what} has shape {shape}, expected "
+                                  f"(1, {size}) for one row{hint}")
+    tau, dz = outputs[0], outputs[1]
     if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(dz))):
         raise ControllerError(f"{who}: the torque or state derivative at t = {obs.t:g} s is not "
-                              f"finite: tau = {np.asarray(tau).tolist()}")
+                              f"finite: tau = {np.asarray(tau)[0].tolist()}")

@@ -27,23 +27,15 @@ from __future__ import annotations
 
 import copy
 from abc import abstractmethod
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from flexarm.controllers.base import (
-    CONTROLLERS,
-    BatchLaw,
-    Controller,
-    Observation,
-    observation_row,
-    stack_observations,
-    stack_rows,
-)
+from flexarm.controllers.base import CONTROLLERS, Controller, Observation, Outputs
 from flexarm.errors import ControllerError
-from flexarm.parameters import check_parameters, check_sizes, parameter
+from flexarm.parameters import check_sizes, parameter
 
 if TYPE_CHECKING:
     from flexarm.arm import Arm
@@ -69,13 +61,8 @@ class TaskComposite(Controller):
         0.0, "N·m·s/rad", "K_null on the self-motion of a redundant arm (0: off)",
         bound="nonnegative")
     gravity_feedforward: bool = parameter(True, doc="add g(q) when the arm has gravity")
-    _kv: np.ndarray = field(init=False, repr=False, compare=False)
     _gravity: Arm | None = field(default=None, init=False, repr=False, compare=False)
     _null: bool = field(default=False, init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        check_parameters(self, ControllerError, f"{self.name}.")
-        object.__setattr__(self, "_kv", np.asarray(self.kv, dtype=float))
 
     @abstractmethod
     def task_gains(self, e_pos: np.ndarray, e_vel: np.ndarray
@@ -105,14 +92,18 @@ class TaskComposite(Controller):
         return bound
 
     def _extensions(self, obs: Observation) -> np.ndarray | float:
-        """−K_null N q̇ + g(q) [N·m] (module docstring); 0.0 when both are off."""
+        """−K_null N q̇ + g(q) [N·m] of the rows (module docstring); 0.0 when both are off.
+
+        N = I − J⁺J by NumPy's stacked pseudo-inverse and products, one matrix per row;
+        g(q) row by row (the rows of one call share the arm, :func:`flexarm.loop.law_groups`).
+        """
         extra: np.ndarray | float = 0.0
         if self._null:
             J = obs.arm.J
-            N = np.eye(J.shape[1]) - np.linalg.pinv(J) @ J
-            extra = -self.null_damping * (N @ obs.dq)
+            N = np.eye(J.shape[-1]) - np.linalg.pinv(J) @ J
+            extra = -self.null_damping * (N @ obs.dq[..., None])[..., 0]
         if self._gravity is not None:
-            extra = extra + self._gravity.gravity_torque(obs.q)
+            extra = extra + np.array([self._gravity.gravity_torque(q) for q in obs.q])
         return extra
 
     def log_names(self, plant: FlexibleJointArm) -> tuple[str, ...]:
@@ -121,86 +112,14 @@ class TaskComposite(Controller):
         return (self.extra_log_names(m) + tuple(f"Kp{i + 1}" for i in range(m))
                 + tuple(f"Kd{i + 1}" for i in range(m)))
 
-    def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        """τ of Eq. (11) [N·m] (the right-hand side's call: no log is formed)."""
-        return self._torque_and_gains(obs)[0]
-
-    def log(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        """Values of :meth:`log_names`."""
-        return self.torque_and_log(obs, z)[1]
-
-    def torque_and_log(self, obs: Observation, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """τ of Eq. (11) and the logged gains, from one evaluation of the gains."""
-        tau, kp, kd, extra = self._torque_and_gains(obs)
-        return tau, np.concatenate([*extra, kp, kd])
-
-    def _torque_and_gains(self, obs: Observation) -> tuple[Any, Any, Any, Any]:
-        """(τ, K_p, K_d, extra logs) at one instant, Eqs. (10)-(12)."""
+    def law(self, obs: Observation, z: np.ndarray) -> Outputs:
+        """τ of Eq. (11) [N·m] on the rows, no state, and the logged gains (Eqs. 10-12)."""
         a = obs.arm
         tau, kp, kd, extra = eq11(self.task_gains, obs.y_ref, a.position, a.velocity, a.J,
-                                  obs.dq, obs.dqm, self._kv)
+                                  obs.dq, obs.dqm, np.asarray(self.kv, dtype=float))
         if self._null or self._gravity is not None:
             tau = tau + self._extensions(obs)
-        return tau, kp, kd, extra
-
-    def outputs(
-        self, observations: Sequence[Observation], Z: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`torque_and_log` at every sample, the gains of all samples in one call.
-
-        A test holds this equal to the sample-by-sample loop.
-        """
-        return self.outputs_stacked(stack_observations(observations), Z)
-
-    def outputs_stacked(self, obs: Observation, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`outputs` on a stacked observation: Eq. (11) on (N, ·) arrays."""
-        a = obs.arm
-        tau, kp, kd, extra = eq11(self.task_gains, obs.y_ref, a.position, a.velocity, a.J,
-                                  obs.dq, obs.dqm, self._kv)
-        if self._null or self._gravity is not None:
-            tau = tau + np.array([self._extensions(observation_row(obs, i))
-                                  for i in range(np.size(obs.t))])
-        return tau, np.hstack([*extra, kp, kd])
-
-    @classmethod
-    def batch_gains(cls, controllers: Sequence[TaskComposite]) -> Gains:
-        """K_p, K_d of many runs at one instant each: row i from run i's errors (N, m).
-
-        The default asks each controller for its row; a law whose gains vectorise over
-        runs overrides it (the fuzzy law evaluates its engine once per schedule).
-        """
-        def gains(e_pos: np.ndarray, e_vel: np.ndarray) -> tuple[Any, Any, tuple[Any, ...]]:
-            rows = [c.task_gains(e_pos[i], e_vel[i]) for i, c in enumerate(controllers)]
-            return np.array([r[0] for r in rows]), np.array([r[1] for r in rows]), ()
-
-        return gains
-
-    @classmethod
-    def batch_law(cls, controllers: Sequence[Controller]) -> BatchLaw:
-        """Eq. (11) for many runs on (N, ·) arrays (:meth:`batch_gains`, K_v stacked).
-
-        The extensions (null-space damping, gravity feed-forward) run row by row where a
-        controller has them.
-        """
-        laws = [c for c in controllers if isinstance(c, cls)]
-        if len(laws) != len(controllers):
-            return Controller.batch_law.__func__(cls, controllers)  # type: ignore[attr-defined]
-        gains = cls.batch_gains(laws)
-        extended = [i for i, c in enumerate(laws) if c._null or c._gravity is not None]
-        stacked: dict[str, np.ndarray] = {}
-
-        def law(obs: Observation, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            if not stacked:
-                n = obs.q.shape[1]
-                stacked["kv"] = stack_rows([c._kv for c in laws], n)
-            a = obs.arm
-            tau = eq11(gains, obs.y_ref, a.position, a.velocity, a.J, obs.dq, obs.dqm,
-                       stacked["kv"])[0]
-            for i in extended:
-                tau[i] += laws[i]._extensions(observation_row(obs, i))
-            return tau, np.zeros((len(laws), 0))
-
-        return law
+        return tau, np.zeros((len(z), 0)), np.concatenate([*extra, kp, kd], axis=-1)
 
 
 #: K_p, K_d and extra logs from the position and velocity errors (:func:`eq11`).
@@ -264,19 +183,3 @@ class CompositeController(TaskComposite):
         shape = np.shape(e_pos)
         return (np.broadcast_to(np.asarray(self.kp, dtype=float), shape),
                 np.broadcast_to(np.asarray(self.kd, dtype=float), shape), ())
-
-    @classmethod
-    def batch_gains(cls, controllers: Sequence[TaskComposite]) -> Gains:
-        """The constant gains of every run, stacked (N, m)."""
-        stacked: dict[str, np.ndarray] = {}
-
-        def gains(e_pos: np.ndarray, e_vel: np.ndarray) -> tuple[Any, Any, tuple[Any, ...]]:
-            if not stacked:
-                m = e_pos.shape[-1]
-                laws = [c for c in controllers if isinstance(c, CompositeController)]
-                for key in ("kp", "kd"):
-                    stacked[key] = stack_rows([np.asarray(getattr(c, key), float)
-                                               for c in laws], m)
-            return stacked["kp"], stacked["kd"], ()
-
-        return gains

@@ -12,14 +12,13 @@ adaptation is memoryless, so the controller has no internal state.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from flexarm.controllers.base import CONTROLLERS, stack_rows
-from flexarm.controllers.composite import Gains, TaskComposite
+from flexarm.controllers.base import CONTROLLERS
+from flexarm.controllers.composite import TaskComposite
 from flexarm.errors import ControllerError, FuzzyError
 from flexarm.fuzzy import (
     TYPE_REDUCTIONS,
@@ -91,7 +90,9 @@ class FuzzyAdaptiveController(TaskComposite):
         bound="nonnegative")
     type_reduction: TypeReduction = parameter(
         "km", doc="type-2 reduction: km (Karnik–Mendel) or nie-tan", choices=TYPE_REDUCTIONS)
-    _h: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False, compare=False)
+    #: h of the position and velocity systems, (m,) each (stacked per row in a batch)
+    _hp: np.ndarray = field(init=False, repr=False, compare=False)
+    _hv: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -107,8 +108,8 @@ class FuzzyAdaptiveController(TaskComposite):
         object.__setattr__(self, "input_gains", schedule.input_gains)
         object.__setattr__(self, "output_gains", schedule.output_gains)
         h = schedule.output_gains
-        object.__setattr__(self, "_h", (np.asarray(h.position, dtype=float),
-                                        np.asarray(h.velocity, dtype=float)))
+        object.__setattr__(self, "_hp", np.asarray(h.position, dtype=float))
+        object.__setattr__(self, "_hv", np.asarray(h.velocity, dtype=float))
 
     def _adapted(self, schedule: GainSchedule) -> GainSchedule:
         """The schedule of ``adaptation``: type-1 as given, or its type-2 version."""
@@ -156,41 +157,7 @@ class FuzzyAdaptiveController(TaskComposite):
                    ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
         """K_p = λ_p h_p, K_d = λ_d h_d (Eqs. 13-14) and the λ for the log."""
         lam_p, lam_d = self.schedule.lambdas(e_pos, e_vel)
-        return lam_p * self._h[0], lam_d * self._h[1], (lam_p, lam_d)
-
-    @classmethod
-    def batch_gains(cls, controllers: Sequence[TaskComposite]) -> Gains:
-        """K_p, K_d of many runs: the fuzzy engine once per distinct schedule.
-
-        Runs whose schedules are equal (the same rule bases, sets and input gains, e.g. a
-        stiffness sweep) share one evaluation of the engine on their (N, m) errors; h is
-        stacked per run.
-        """
-        laws = [c for c in controllers if isinstance(c, FuzzyAdaptiveController)]
-        groups: list[tuple[GainSchedule, list[int]]] = []
-        for i, c in enumerate(laws):
-            for schedule, rows in groups:
-                if schedule is c.schedule or schedule == c.schedule:
-                    rows.append(i)
-                    break
-            else:
-                groups.append((c.schedule, [i]))
-        stacked: dict[str, np.ndarray] = {}
-
-        def gains(e_pos: np.ndarray, e_vel: np.ndarray) -> tuple[Any, Any, tuple[Any, ...]]:
-            if not stacked:
-                m = e_pos.shape[-1]
-                stacked["hp"] = stack_rows([c._h[0] for c in laws], m)
-                stacked["hv"] = stack_rows([c._h[1] for c in laws], m)
-            if len(groups) == 1:
-                lam_p, lam_d = groups[0][0].lambdas(e_pos, e_vel)
-            else:
-                lam_p, lam_d = np.empty_like(e_pos), np.empty_like(e_vel)
-                for schedule, rows in groups:
-                    lam_p[rows], lam_d[rows] = schedule.lambdas(e_pos[rows], e_vel[rows])
-            return lam_p * stacked["hp"], lam_d * stacked["hv"], ()
-
-        return gains
+        return lam_p * self._hp, lam_d * self._hv, (lam_p, lam_d)
 
     def extra_log_names(self, m: int) -> tuple[str, ...]:
         """λ_1..λ_2m (positions, then velocities, the note's order)."""

@@ -35,7 +35,6 @@ the per-joint gains and logs q_d and the joint and inverse-kinematics errors.
 from __future__ import annotations
 
 import copy
-from abc import abstractmethod
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -43,7 +42,7 @@ import numpy as np
 import pinocchio as pin
 
 from flexarm.arm import Arm
-from flexarm.controllers.base import Controller, Observation
+from flexarm.controllers.base import Controller, InstantController, Observation
 from flexarm.errors import ControllerError
 from flexarm.ik import solve_ik
 from flexarm.parameters import check_parameters, check_sizes, group, parameter
@@ -144,12 +143,12 @@ class BoundJointReference:
                 "singular configuration)"
             ) from exc
 
-    def velocity(self, obs: Observation, q_d: np.ndarray) -> np.ndarray:
-        """q̇_d [rad/s] alone: the derivative of the state z = q_d."""
+    def velocity(self, obs: Observation, q_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q̇_d [rad/s], the task error p_m − Ω(q_d) [m]) alone, without q̈_d."""
         m = self.m
         p, J = self._kinematics(q_d)
-        w = obs.dy_ref[:m] + self.gain * (obs.y_ref[:m] - p)
-        return self._solve(J, w, obs.t, q_d)
+        e = obs.y_ref[:m] - p
+        return self._solve(J, obs.dy_ref[:m] + self.gain * e, obs.t, q_d), e
 
     def target(self, obs: Observation, q_d: np.ndarray) -> JointTarget:
         """q_d, q̇_d, q̈_d and the task error at this instant (module docstring)."""
@@ -176,7 +175,7 @@ class BoundJointReference:
 
 
 @dataclass(frozen=True)
-class JointSpaceController(Controller):
+class JointSpaceController(InstantController):
     """Base of controllers that track the desired joint trajectory q_d of this module.
 
     The controller state is z = [q_d, extra]: q_d (n entries, integrated with
@@ -192,6 +191,8 @@ class JointSpaceController(Controller):
     joint_reference: JointReference = group(
         JointReference, "the CLIK that derives q_d from the reference model", kw_only=True)
     _clik: BoundJointReference | None = field(default=None, init=False, repr=False, compare=False)
+    #: the arm when it has gravity (its g(q) is the law's to compensate), else None
+    _gravity: Arm | None = field(default=None, init=False, repr=False, compare=False)
 
     def bind(self, plant: FlexibleJointArm, trajectory: Trajectory | None) -> Controller:
         """A copy bound to the plant: joint reference built, per-joint gains checked.
@@ -203,6 +204,7 @@ class JointSpaceController(Controller):
         check_sizes(self, plant.n, ControllerError, f"{self.name}.")
         bound = copy.copy(self)
         object.__setattr__(bound, "_clik", self.joint_reference.bind(plant.arm))
+        object.__setattr__(bound, "_gravity", plant.arm if plant.arm.has_gravity else None)
         bound._bind_extra(plant)
         return bound
 
@@ -237,32 +239,11 @@ class JointSpaceController(Controller):
         """Initial value of the subclass's state (default empty)."""
         return np.zeros(0)
 
-    @abstractmethod
-    def torque_and_derivative(
-        self, obs: Observation, z: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(τ, ż = [q̇_d, extra derivative]) at this instant.
-
-        The law; q̇_d (and q̈_d, the regressor) are computed once for both.
-        """
-
-    def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        """τ [N·m] (:meth:`torque_and_derivative`)."""
-        return self.torque_and_derivative(obs, z)[0]
-
-    def state_derivative(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        """ż = [q̇_d, extra derivative] (:meth:`torque_and_derivative`)."""
-        return self.torque_and_derivative(obs, z)[1]
-
     def log_names(self, plant: FlexibleJointArm) -> tuple[str, ...]:
         """q_d1..q_dn [rad], ``joint_error`` ‖q_d − q‖ [rad], ``ik_error`` ‖p_m − Ω(q_d)‖ [m]."""
         return tuple(f"qd{i + 1}" for i in range(plant.n)) + ("joint_error", "ik_error")
 
-    def _base_log(self, obs: Observation, target: JointTarget) -> np.ndarray:
+    @staticmethod
+    def _base_log(obs: Observation, q_d: np.ndarray, task_error: np.ndarray) -> np.ndarray:
         """The values of the base's :meth:`log_names`."""
-        return np.concatenate(
-            [
-                target.q,
-                [np.linalg.norm(target.q - obs.q), np.linalg.norm(target.task_error)],
-            ]
-        )
+        return np.concatenate([q_d, [np.linalg.norm(q_d - obs.q), np.linalg.norm(task_error)]])

@@ -53,9 +53,9 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from flexarm.controllers.base import CONTROLLERS, Controller, Observation
+from flexarm.controllers.base import CONTROLLERS, Controller, InstantController, Observation
 from flexarm.errors import ControllerError
-from flexarm.parameters import check_parameters, check_sizes, parameter
+from flexarm.parameters import check_sizes, parameter
 
 if TYPE_CHECKING:
     from flexarm.plant import FlexibleJointArm
@@ -64,7 +64,7 @@ if TYPE_CHECKING:
 
 @CONTROLLERS.register
 @dataclass(frozen=True)
-class MSACController(Controller):
+class MSACController(InstantController):
     """Modified simple adaptive composite controller (module docstring).
 
     Attributes:
@@ -109,9 +109,6 @@ class MSACController(Controller):
         35.0, "N·m·s/rad", "K_v, damping of the fast term K_v (q̇ − q̇_m) (note: 35)",
         bound="nonnegative", per="joint")
     adaptive: bool = parameter(True, doc="false: the fixed-gain law K = K_0")
-
-    def __post_init__(self) -> None:
-        check_parameters(self, ControllerError, "msac.")
 
     @property
     def state_size(self) -> int:  # type: ignore[override]
@@ -158,39 +155,23 @@ class MSACController(Controller):
             return k_i
         return k_i + np.outer(e_z, r * (self.proportional * self._weights(m)))
 
-    def torque_and_derivative(self, obs: Observation, z: np.ndarray
-                              ) -> tuple[np.ndarray, np.ndarray]:
-        """(τ [N·m], K̇_I row-major) at this instant (module docstring)."""
+    def instant(self, obs: Observation, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(τ [N·m], K̇_I row-major, the logs) at this instant (module docstring)."""
         _, e_z, r = self._signals(obs)
         gains = self._gains(z, e_z, r)
-        tau = obs.arm.J.T @ (gains @ r) + np.asarray(self.kv) * (obs.dq - obs.dqm)
-        if not self.adaptive:
-            return tau, np.zeros_like(z)
         m = e_z.size
+        tau = obs.arm.J.T @ (gains @ r) + np.asarray(self.kv) * (obs.dq - obs.dqm)
+        ke = np.diag(gains[:, :m])
+        logs = np.concatenate([ke, self.alpha * ke, [np.linalg.norm(gains[:, m:3 * m]),
+                                                     np.linalg.norm(gains[:, 3 * m:])]])
+        if not self.adaptive:
+            return tau, np.zeros_like(z), logs
         k_i = z.reshape(m, 5 * m)
         dk = np.outer(e_z, r * self._weights(m)) - self.sigma * (k_i - self._fixed(m))
-        return tau, dk.ravel()
-
-    def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        """τ [N·m] of the composite law."""
-        return self.torque_and_derivative(obs, z)[0]
-
-    def state_derivative(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        """K̇_I, row-major."""
-        return self.torque_and_derivative(obs, z)[1]
+        return tau, dk.ravel(), logs
 
     def log_names(self, plant: FlexibleJointArm) -> tuple[str, ...]:
         """K_p1.. = diag K_e [N/m], K_d1.. = α diag K_e [N·s/m], ‖K_x‖, ‖K_u‖ (Frobenius)."""
         m = plant.arm.task.dim
         return (tuple(f"Kp{i + 1}" for i in range(m)) + tuple(f"Kd{i + 1}" for i in range(m))
                 + ("Kx_norm", "Ku_norm"))
-
-    def log(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        """Values of :meth:`log_names`."""
-        _, e_z, r = self._signals(obs)
-        gains = self._gains(z, e_z, r)
-        m = e_z.size
-        ke = np.diag(gains[:, :m])
-        return np.concatenate([ke, self.alpha * ke,
-                               [np.linalg.norm(gains[:, m:3 * m]),
-                                np.linalg.norm(gains[:, 3 * m:])]])

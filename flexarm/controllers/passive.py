@@ -7,7 +7,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from flexarm.controllers.base import CONTROLLERS, Controller, Observation
+from flexarm.controllers.base import CONTROLLERS, Controller, Observation, Outputs
 
 
 @CONTROLLERS.register
@@ -18,6 +18,6 @@ class PassiveController(Controller):
     name: ClassVar[str] = "passive"
     reads_dynamics: ClassVar[bool] = False
 
-    def torque(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        """Zero torque [N·m]."""
-        return np.zeros_like(obs.q)
+    def law(self, obs: Observation, z: np.ndarray) -> Outputs:
+        """Zero torque [N·m] on every row; no state, no logs."""
+        return np.zeros_like(obs.q), np.zeros((len(z), 0)), np.zeros((len(z), 0))

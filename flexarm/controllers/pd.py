@@ -42,8 +42,7 @@ import numpy as np
 
 from flexarm.controllers.base import CONTROLLERS, Observation
 from flexarm.controllers.joint_reference import JointSpaceController
-from flexarm.errors import ControllerError
-from flexarm.parameters import check_parameters, parameter
+from flexarm.parameters import parameter
 
 if TYPE_CHECKING:
     from flexarm.plant import FlexibleJointArm
@@ -86,29 +85,17 @@ class PDController(JointSpaceController):
         500.0, "N·m/rad", "K̂, nominal stiffness of the gravity set-point offset",
         bound="positive", per="joint")
 
-    def __post_init__(self) -> None:
-        check_parameters(self, ControllerError, "pd.")
-
-    def torque_and_derivative(
-        self, obs: Observation, z: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(τ [N·m] of the chosen form, ż = q̇_d)."""
+    def instant(self, obs: Observation, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(τ [N·m] of the chosen form, ż = q̇_d, the logs) at this instant."""
         q_d = z[: self.clik.n]
         kp, kd = np.asarray(self.kp), np.asarray(self.kd)
-        arm = self.clik.arm
-        g = arm.gravity_torque(q_d) if arm.has_gravity else 0.0
+        g = 0.0 if self._gravity is None else self._gravity.gravity_torque(q_d)
         qm_d = q_d + g / np.asarray(self.stiffness)  # = q_d without gravity
-        dq_d = self.clik.velocity(obs, q_d)
-        if self.form == "regulation":
-            return kp * (qm_d - obs.qm) - kd * obs.dqm + g, dq_d
-        return kp * (qm_d - obs.qm) + kd * (dq_d - obs.dqm) + g, dq_d
+        dq_d, task_error = self.clik.velocity(obs, q_d)
+        damping = -kd * obs.dqm if self.form == "regulation" else kd * (dq_d - obs.dqm)
+        logs = np.append(self._base_log(obs, q_d, task_error), np.linalg.norm(q_d - obs.qm))
+        return kp * (qm_d - obs.qm) + damping + g, dq_d, logs
 
     def log_names(self, plant: FlexibleJointArm) -> tuple[str, ...]:
         """The base's (q_d, ``joint_error``, ``ik_error``) and ``motor_error`` ‖q_d − q_m‖ [rad]."""
         return super().log_names(plant) + ("motor_error",)
-
-    def log(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        """Values of :meth:`log_names`."""
-        target = self.clik.target(obs, z[: self.clik.n])
-        motor_error = np.linalg.norm(target.q - obs.qm)
-        return np.append(self._base_log(obs, target), motor_error)

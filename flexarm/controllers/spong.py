@@ -36,7 +36,7 @@ closed-loop inverse kinematics of the reference-model output
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import pinocchio as pin
@@ -45,7 +45,7 @@ from flexarm.arm import Arm
 from flexarm.controllers.base import CONTROLLERS, Observation
 from flexarm.controllers.joint_reference import JointSpaceController, JointTarget
 from flexarm.errors import ControllerError
-from flexarm.parameters import check_parameters, parameter
+from flexarm.parameters import parameter
 
 if TYPE_CHECKING:
     from flexarm.plant import FlexibleJointArm
@@ -139,9 +139,6 @@ class SpongController(JointSpaceController):
         default=None, init=False, repr=False, compare=False
     )
 
-    def __post_init__(self) -> None:
-        check_parameters(self, ControllerError, "spong.")
-
     def _bind_extra(self, plant: FlexibleJointArm) -> None:
         """Take J_m from the plant; build the regressor if adaptive."""
         jm = np.asarray(plant.joints.motor_inertia, dtype=float)
@@ -192,24 +189,30 @@ class SpongController(JointSpaceController):
         arm = self.clik.arm
         Mbar = obs.arm.M + self._motor_inertia
         slow = Mbar @ ddq_r + arm.coriolis_matrix(obs.q, obs.dq) @ dq_r
-        if arm.has_gravity:
-            slow = slow + arm.gravity_torque(obs.q)
+        if self._gravity is not None:
+            slow = slow + self._gravity.gravity_torque(obs.q)
         return slow, sigma, None
 
-    def torque_and_derivative(
-        self, obs: Observation, z: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(τ = τ_s + τ_f [N·m], ż = [q̇_d, θ̂̇]) at this instant (module docstring).
+    def instant(self, obs: Observation, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(τ = τ_s + τ_f [N·m], ż = [q̇_d, θ̂̇], the logs) at this instant (module docstring).
 
         θ̂̇ = −Γ Yᵀ σ (Slotine–Li), from the same target and regressor as τ.
         """
         n = self.clik.n
         target = self.clik.target(obs, z[:n])
-        feedforward, sigma, Y = self._slow(obs, target, z[n:])
+        theta = z[n:]
+        feedforward, sigma, Y = self._slow(obs, target, theta)
         tau = feedforward - np.asarray(self.kd) * sigma + np.asarray(self.kv) * (obs.dq - obs.dqm)
+        logs: list[Any] = [self._base_log(obs, target.q, target.task_error),
+                           [np.linalg.norm(sigma)]]
         if Y is None:  # not adaptive: no parameter state
-            return tau, target.dq
-        return tau, np.concatenate([target.dq, -np.asarray(self.adaptation_gain) * (Y.T @ sigma)])
+            return tau, target.dq, np.concatenate(logs)
+        true = self.regressor.true_parameters
+        error = theta - true
+        logs.append([np.linalg.norm(theta), np.linalg.norm(error) / np.linalg.norm(true),
+                     np.linalg.norm(Y @ error)])
+        dz = np.concatenate([target.dq, -np.asarray(self.adaptation_gain) * (Y.T @ sigma)])
+        return tau, dz, np.concatenate(logs)
 
     def log_names(self, plant: FlexibleJointArm) -> tuple[str, ...]:
         """The base's logs and ``sigma`` ‖σ‖ [rad/s]; adaptive mode adds three more.
@@ -221,24 +224,3 @@ class SpongController(JointSpaceController):
         if self.adaptive:
             names += ("theta_norm", "theta_error", "model_error")
         return names
-
-    def log(self, obs: Observation, z: np.ndarray) -> np.ndarray:
-        """Values of :meth:`log_names`."""
-        n = self.clik.n
-        target = self.clik.target(obs, z[:n])
-        theta = z[n:]
-        _, sigma, Y = self._slow(obs, target, theta)
-        values: list[np.ndarray] = [self._base_log(obs, target), np.array([np.linalg.norm(sigma)])]
-        if Y is not None:
-            true = self.regressor.true_parameters
-            error = theta - true
-            values.append(
-                np.array(
-                    [
-                        np.linalg.norm(theta),
-                        np.linalg.norm(error) / np.linalg.norm(true),
-                        np.linalg.norm(Y @ error),
-                    ]
-                )
-            )
-        return np.concatenate(values)

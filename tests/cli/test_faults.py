@@ -305,16 +305,17 @@ def test_outputs_are_evaluated_chunk_by_chunk(monkeypatch):
     scenario = load_scenario("nominal").with_values("simulation", duration=20.0)
     whole, _ = scenario.run()
     sizes = []
-    original = FuzzyAdaptiveController.outputs_stacked
+    original = FuzzyAdaptiveController.law
 
     def recording(self, obs, Z):
         sizes.append(np.size(obs.t))
         return original(self, obs, Z)
 
-    monkeypatch.setattr(FuzzyAdaptiveController, "outputs_stacked", recording)
+    monkeypatch.setattr(FuzzyAdaptiveController, "law", recording)
     monkeypatch.setattr(importlib.import_module("flexarm.loop"), "_SAMPLE_CHUNK", 700)
     chunked, _ = scenario.run()
-    assert sizes == [1, 700, 700, 601]  # check_contract's call at t = 0, then 2001 samples
+    # one row per right-hand side of the run alone, then the 2001 samples in chunks
+    assert set(sizes[:-3]) == {1} and sizes[-3:] == [700, 700, 601]
     for name in ("t", "q", "dq", "qm", "dqm", "tau", "y", "y_ref", "p_d", "v_d", "z"):
         np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name))
     for name, values in whole.logs.items():
