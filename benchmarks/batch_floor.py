@@ -40,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from run import _stiffness_tasks, nominal_plant  # noqa: E402 - the benchmark's workload
 
 from flexarm import FuzzyAdaptiveController, load_arm, simulate, square  # noqa: E402
-from flexarm.fuzzy.engine import _kernel_module  # noqa: E402
+from flexarm.fuzzy.engine import kernel_module  # noqa: E402
 
 
 def _best(f: Any, number: int, repeat: int = 7) -> float:
@@ -71,13 +71,13 @@ def floors() -> dict[str, float]:
             jacobian(model, data, frame_id, frame)
 
     schedule = FuzzyAdaptiveController().schedule
-    kernel = _kernel_module()
+    kernel = kernel_module()
     if kernel is None:
         raise SystemExit("the compiled fuzzy kernel (numba) is not available")
     runs = 100  # one run-row: the m = 2 axes' errors, two kernel rows
     e_pos = np.ascontiguousarray(result.y_ref[:runs, :2] - result.y[:runs, :2]).ravel()
     e_vel = np.ascontiguousarray(result.y_ref[:runs, 2:] - result.y[:runs, 2:]).ravel()
-    args = schedule._bank._tables.kernel_args  # type: ignore[attr-defined]
+    args = schedule._bank.tables.kernel_args  # type: ignore[attr-defined]
 
     def fuzzy() -> None:
         kernel.run_scaled(e_pos, e_vel, schedule._scaling, *args)  # type: ignore[attr-defined]

@@ -73,12 +73,12 @@ def numpy_fallback(schedule: Any) -> Lambdas:
     """``schedule.lambdas`` forced onto the numpy path (as without numba)."""
 
     def lambdas(e_pos: np.ndarray, e_vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        saved = engine._kernel_module
-        engine._kernel_module = lambda: None  # type: ignore[assignment]
+        saved = engine.kernel_module
+        engine.kernel_module = lambda: None  # type: ignore[assignment]
         try:
             return schedule.lambdas(e_pos, e_vel)
         finally:
-            engine._kernel_module = saved  # type: ignore[assignment]
+            engine.kernel_module = saved  # type: ignore[assignment]
 
     return lambdas
 

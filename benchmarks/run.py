@@ -123,18 +123,18 @@ def bench_nominal(repeat: int) -> dict[str, Any]:
     """
     plant = nominal_plant()
     walls, numpy_walls, result = [], [], None
-    compiled = engine._kernel_module
+    compiled = engine.kernel_module
     for _ in range(repeat):
         start = time.perf_counter()
         result = simulate(plant, FuzzyAdaptiveController(), square())
         walls.append(time.perf_counter() - start)
-        engine._kernel_module = lambda: None  # type: ignore[assignment]
+        engine.kernel_module = lambda: None  # type: ignore[assignment]
         try:
             start = time.perf_counter()
             simulate(plant, FuzzyAdaptiveController(), square())
             numpy_walls.append(time.perf_counter() - start)
         finally:
-            engine._kernel_module = compiled  # type: ignore[assignment]
+            engine.kernel_module = compiled  # type: ignore[assignment]
     assert result is not None
     tight = simulate(
         plant, FuzzyAdaptiveController(), square(), rtol=1e-9, atol=1e-11, method="DOP853"

@@ -13,7 +13,7 @@ __version__ = "0.2.0"
 
 from typing import TYPE_CHECKING, Any
 
-from flexarm.arm import Arm, load_arm, shipped_urdf
+from flexarm.arm import Arm
 from flexarm.batch import simulate_many
 from flexarm.controllers import (
     CompositeController,
@@ -28,6 +28,7 @@ from flexarm.controllers import (
 from flexarm.errors import FlexarmError
 from flexarm.ik import check_reachable
 from flexarm.joints import JointModel, LinearJoints, NonlinearJoints
+from flexarm.load import load_arm, shipped_urdf
 from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
 from flexarm.result import SimulationResult

@@ -22,10 +22,12 @@ from typing import Any
 import numpy as np
 
 from flexarm.arm import Arm
+from flexarm.drive import STIFF_METHOD, Outcome, Prepared, alone, integrate
 from flexarm.errors import FlexarmError, SimulationError
 from flexarm.ik import check_reachable
-from flexarm.loop import batch_key, same_trajectory
-from flexarm.simulate import STIFF_METHOD, Outcome, Prepared, Run, alone, integrate, prepare
+from flexarm.loop import batch_key
+from flexarm.simulate import Run, prepare
+from flexarm.stacking import same_trajectory
 from flexarm.trajectory import Trajectory
 
 

@@ -36,10 +36,14 @@ the derivative of the position noise.
 the limit rounds off over a knee (Eq. in :func:`smooth_saturation`): the torque is
 exactly the command up to (1 − knee) τ_max and tends to τ_max smoothly (continuous
 second derivative), so the integrator needs no event detection.
+
+:class:`BoundPerturbations` is one run's three, bound to its plant;
+:class:`StackedPerturbations` those of the rows of a batch, evaluated for all at once.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -50,6 +54,7 @@ from flexarm.parameters import check_parameters, parameter, per_joint
 
 if TYPE_CHECKING:
     from flexarm.arm import Arm
+    pass
 
 __all__ = [
     "COMPONENTS",
@@ -384,3 +389,74 @@ def bind_perturbations(arm: Arm, noise: SensorNoise | None, disturbance: Disturb
         return None
     return BoundPerturbations(signal, force, disturbance if has_force else None, torque, limit,
                               actuators.knee if actuators is not None else 0.05)
+
+
+class StackedPerturbations:
+    """The noise, disturbances and limits of the rows, evaluated for all at once.
+
+    The element-wise arithmetic of :class:`BoundPerturbations` on
+    stacked rows: the multisines' amplitudes, frequencies and phases stacked per row (one
+    ``sin`` over all, summed along each row's own sines, as a row alone sums them), the
+    saturation on the limited rows, Jᵀ F row by row where the force is on. A row's
+    values do not depend on the other rows (tests/test_batch.py).
+    """
+
+    def __init__(self, rows: Sequence[BoundPerturbations | None]) -> None:
+        def signals(pick: Callable[[BoundPerturbations], Multisine | None]
+                    ) -> tuple[np.ndarray, tuple[np.ndarray, ...]] | None:
+            found = [(r, s) for r, s in ((r, pick(p)) for r, p in enumerate(rows)
+                                         if p is not None) if s is not None]
+            if not found:
+                return None
+            index = np.array([r for r, _ in found])
+            return index, tuple(np.stack([getattr(s, f) for _, s in found])
+                                for f in ("_amplitude", "_omega", "_phase"))
+
+        self.noise = signals(lambda p: p.noise)
+        self.torque = signals(lambda p: p.torque)
+        limited = [(r, p) for r, p in enumerate(rows) if p is not None and p.limit is not None]
+        self.limited = np.array([r for r, _ in limited], dtype=int)
+        self.limit = np.array([p.limit for _, p in limited], dtype=float)
+        self.knee = np.array([[p.knee] for _, p in limited], dtype=float)
+        pushed = [(r, p.force, p.disturbance) for r, p in enumerate(rows)
+                  if p is not None and p.disturbance is not None]
+        self.forces = [(r, force) for r, force, _ in pushed]
+        #: each force's row, switch-on time and duration (0: a step), as force_at reads them
+        self.switches = np.array([(r, d.force_time, d.force_duration) for r, _, d in pushed],
+                                 dtype=float).reshape(len(pushed), 3)
+
+    @staticmethod
+    def _signal(stacked: tuple[np.ndarray, tuple[np.ndarray, ...]], t: np.ndarray
+                ) -> np.ndarray:
+        """Multisine ``__call__`` of every stacked row at its own time, (rows, C)."""
+        index, (amplitude, omega, phase) = stacked
+        return (amplitude * np.sin(omega * t[index, None, None] + phase)).sum(axis=2)
+
+    def measure(self, t: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """What the controllers see, x + n(t), (N, 4n): every row has noise here."""
+        assert self.noise is not None
+        return x + self._signal(self.noise, t)
+
+    def apply(self, tau: np.ndarray) -> np.ndarray:
+        """The applied torques of the commands tau (N, n)."""
+        if not self.limited.size:
+            return tau
+        tau = tau.copy()
+        tau[self.limited] = smooth_saturation(tau[self.limited], self.limit, self.knee)
+        return tau
+
+    def link_torque(self, t: np.ndarray, J: np.ndarray) -> np.ndarray | float:
+        """The external link torques at t (N, n): Jᵀ F where the force is on, + n(t)."""
+        if not self.forces and self.torque is None:
+            return 0.0
+        out = np.zeros((t.size, J.shape[2]))
+        if self.forces:  # Disturbance.force_at of every row: on at the switch-on time
+            at = t[self.switches[:, 0].astype(int)]
+            start, length = self.switches[:, 1], self.switches[:, 2]
+            on = (at >= start) & ((length == 0) | (at < start + length))
+            for (r, force), active in zip(self.forces, on.tolist(), strict=True):
+                if active:
+                    out[r] = J[r].T @ force
+        if self.torque is not None:
+            out[self.torque[0]] += self._signal(self.torque, t)
+        return out

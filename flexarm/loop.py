@@ -14,8 +14,6 @@ evaluation of the outputs at the samples (:func:`sample`), from the same observa
 
 from __future__ import annotations
 
-import copy
-import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from types import MappingProxyType
@@ -23,17 +21,13 @@ from typing import Any
 
 import numpy as np
 
-from flexarm.controllers.base import (
-    Controller,
-    InstantController,
-    Observation,
-    observation_rows,
-)
-from flexarm.disturbances import BoundPerturbations, Multisine, smooth_saturation
+from flexarm.controllers.base import Controller, Observation, observation_rows
+from flexarm.disturbances import BoundPerturbations, StackedPerturbations
 from flexarm.errors import FlexarmError, SimulationError
 from flexarm.plant import FlexibleJointArm, link_motor_accelerations
 from flexarm.reference import ReferenceModel
 from flexarm.result import SimulationResult
+from flexarm.stacking import fixed_fields, law_groups, same_trajectory, stack_fields
 from flexarm.terms import TERMS_BLOCK, TermsPass
 from flexarm.trajectory import Trajectory
 
@@ -127,7 +121,7 @@ class ClosedLoop:
         self.arms = [b.plant.arm for b in self.blocks]
         #: Pinocchio's pass of every row, each with its own Data
         self.terms = TermsPass(self.arms) if terms is None else terms
-        self.perturbations = Perturbations([b.perturbations for b in self.blocks])
+        self.perturbations = StackedPerturbations([b.perturbations for b in self.blocks])
         #: with noise the controller's terms are at the measured state, the plant's at
         #: the true one
         self.true_terms = (None if self.perturbations.noise is None else
@@ -286,184 +280,8 @@ def batch_key(blocks: Blocks) -> tuple[Any, ...]:
     plant, noisy = blocks.plant, (blocks.perturbations is not None
                                   and blocks.perturbations.noise is not None)
     return (type(blocks.controller), blocks.controller.state_size, plant.n,
-            tuple(plant.arm.task.rows), _fixed_fields(plant.joints),
-            plant.coupling_terms is None, _fixed_fields(blocks.reference), noisy)
-
-
-class Perturbations:
-    """The noise, disturbances and limits of the rows, evaluated for all at once.
-
-    The element-wise arithmetic of :class:`~flexarm.disturbances.BoundPerturbations` on
-    stacked rows: the multisines' amplitudes, frequencies and phases stacked per row (one
-    ``sin`` over all, summed along each row's own sines, as a row alone sums them), the
-    saturation on the limited rows, Jᵀ F row by row where the force is on. A row's
-    values do not depend on the other rows (tests/test_batch.py).
-    """
-
-    def __init__(self, rows: Sequence[BoundPerturbations | None]) -> None:
-        def signals(pick: Callable[[BoundPerturbations], Multisine | None]
-                    ) -> tuple[np.ndarray, tuple[np.ndarray, ...]] | None:
-            found = [(r, s) for r, s in ((r, pick(p)) for r, p in enumerate(rows)
-                                         if p is not None) if s is not None]
-            if not found:
-                return None
-            index = np.array([r for r, _ in found])
-            return index, tuple(np.stack([getattr(s, f) for _, s in found])
-                                for f in ("_amplitude", "_omega", "_phase"))
-
-        self.noise = signals(lambda p: p.noise)
-        self.torque = signals(lambda p: p.torque)
-        limited = [(r, p) for r, p in enumerate(rows) if p is not None and p.limit is not None]
-        self.limited = np.array([r for r, _ in limited], dtype=int)
-        self.limit = np.array([p.limit for _, p in limited], dtype=float)
-        self.knee = np.array([[p.knee] for _, p in limited], dtype=float)
-        pushed = [(r, p.force, p.disturbance) for r, p in enumerate(rows)
-                  if p is not None and p.disturbance is not None]
-        self.forces = [(r, force) for r, force, _ in pushed]
-        #: each force's row, switch-on time and duration (0: a step), as force_at reads them
-        self.switches = np.array([(r, d.force_time, d.force_duration) for r, _, d in pushed],
-                                 dtype=float).reshape(len(pushed), 3)
-
-    @staticmethod
-    def _signal(stacked: tuple[np.ndarray, tuple[np.ndarray, ...]], t: np.ndarray
-                ) -> np.ndarray:
-        """Multisine ``__call__`` of every stacked row at its own time, (rows, C)."""
-        index, (amplitude, omega, phase) = stacked
-        return (amplitude * np.sin(omega * t[index, None, None] + phase)).sum(axis=2)
-
-    def measure(self, t: np.ndarray, x: np.ndarray) -> np.ndarray:
-        """What the controllers see, x + n(t), (N, 4n): every row has noise here."""
-        assert self.noise is not None
-        return x + self._signal(self.noise, t)
-
-    def apply(self, tau: np.ndarray) -> np.ndarray:
-        """The applied torques of the commands tau (N, n)."""
-        if not self.limited.size:
-            return tau
-        tau = tau.copy()
-        tau[self.limited] = smooth_saturation(tau[self.limited], self.limit, self.knee)
-        return tau
-
-    def link_torque(self, t: np.ndarray, J: np.ndarray) -> np.ndarray | float:
-        """The external link torques at t (N, n): Jᵀ F where the force is on, + n(t)."""
-        if not self.forces and self.torque is None:
-            return 0.0
-        out = np.zeros((t.size, J.shape[2]))
-        if self.forces:  # Disturbance.force_at of every row: on at the switch-on time
-            at = t[self.switches[:, 0].astype(int)]
-            start, length = self.switches[:, 1], self.switches[:, 2]
-            on = (at >= start) & ((length == 0) | (at < start + length))
-            for (r, force), active in zip(self.forces, on.tolist(), strict=True):
-                if active:
-                    out[r] = J[r].T @ force
-        if self.torque is not None:
-            out[self.torque[0]] += self._signal(self.torque, t)
-        return out
-
-
-def stack_fields(components: Sequence[Any]) -> Any:
-    """One dataclass whose numeric fields are stacked per run: (N, 1) or (N, k).
-
-    The joint models, reference models and controllers of a loop's rows (equal in their
-    other fields, :func:`batch_key`, :func:`law_groups`); their element-wise methods then
-    evaluate all rows at once. A field given as a scalar in some rows and as k values in
-    others is broadcast to k values.
-    """
-    first = components[0]
-    out = copy.copy(first)
-    for f in dataclasses.fields(first):
-        if _numeric(getattr(first, f.name)):
-            values = [np.asarray(getattr(c, f.name), dtype=float) for c in components]
-            value = np.array(np.broadcast_arrays(*values) if len({v.shape for v in values}) > 1
-                             else values)
-            object.__setattr__(out, f.name, value[:, None] if value.ndim == 1 else value)
-    return out
-
-
-def law_groups(controllers: Sequence[Controller]) -> list[tuple[Controller, slice | np.ndarray]]:
-    """The rows' controllers as (controller, its rows) with one :meth:`Controller.law` each.
-
-    Rows whose controllers are of one class and equal but for their numeric fields (their
-    other fields equal, or the same object where they do not take part in equality, as a
-    bound arm) share one call, on their controllers' :func:`stack_fields`. An
-    :class:`~flexarm.controllers.base.InstantController` is never stacked: it shares a
-    call only with rows of the same object, which it evaluates row by row. A group of one
-    object (one row, or rows of the very same controller) is that controller, unstacked.
-    """
-    groups: list[list[int]] = []
-    for i, c in enumerate(controllers):
-        for rows in groups:
-            if _same_kind(controllers[rows[0]], c):
-                rows.append(i)
-                break
-        else:
-            groups.append([i])
-    out: list[tuple[Controller, slice | np.ndarray]] = []
-    for rows in groups:
-        first = controllers[rows[0]]
-        if len(rows) == 1:
-            out.append((first, slice(rows[0], rows[0] + 1)))
-        elif all(controllers[r] is first for r in rows):  # one object: nothing to stack
-            out.append((first, np.array(rows)))
-        else:
-            out.append((stack_fields([controllers[r] for r in rows]), np.array(rows)))
-    return out
-
-
-def _same_kind(a: Controller, b: Controller) -> bool:
-    """Whether two controllers can share one stacked call of their law (:func:`law_groups`)."""
-    if a is b:
-        return True
-    if (type(a) is not type(b) or isinstance(a, InstantController)
-            or not dataclasses.is_dataclass(a)):
-        return False
-    for f in dataclasses.fields(a):
-        x, y = getattr(a, f.name), getattr(b, f.name)
-        if _numeric(x) and _numeric(y):
-            continue
-        if not (x is y or (f.compare and _equal(x, y))):
-            return False
-    return True
-
-
-def _equal(x: Any, y: Any) -> bool:
-    """Equality of two field values, arrays entry by entry."""
-    if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
-        return bool(np.array_equal(x, y))
-    return bool(x == y)
-
-
-def _fixed_fields(component: Any) -> tuple[Any, ...]:
-    """The class and the non-numeric fields of a dataclass (those rows cannot stack)."""
-    return (type(component),) + tuple(
-        (f.name, getattr(component, f.name)) for f in dataclasses.fields(component)
-        if not _numeric(getattr(component, f.name)))
-
-
-def _numeric(value: Any) -> bool:
-    """A number, an array, or a tuple of numbers (what :func:`stack_fields` stacks)."""
-    if isinstance(value, tuple):
-        return bool(value) and all(_number(v) for v in value)
-    return _number(value) or isinstance(value, np.ndarray)
-
-
-def _number(value: Any) -> bool:
-    return not isinstance(value, bool | np.bool_) and isinstance(
-        value, int | float | np.floating | np.integer)
-
-
-def same_trajectory(a: Any, b: Any) -> bool:
-    """The same object, or equal dataclasses (arrays compared entry by entry)."""
-    if a is b:
-        return True
-    if type(a) is not type(b) or not dataclasses.is_dataclass(a):
-        return False
-    for f in dataclasses.fields(a):
-        if f.compare:
-            x, y = getattr(a, f.name), getattr(b, f.name)
-            if not _equal(x, y):
-                return False
-    return True
+            tuple(plant.arm.task.rows), fixed_fields(plant.joints),
+            plant.coupling_terms is None, fixed_fields(blocks.reference), noisy)
 
 
 def sample(blocks: Blocks, t: np.ndarray, X: np.ndarray, evaluations: int,

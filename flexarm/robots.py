@@ -1,7 +1,7 @@
 """Real arms of the ``example-robot-data`` package (the optional extra ``examples``).
 
 :func:`load_example_arm` loads the UR5 (6 revolute joints) or the Panda (7, its fingers
-locked) through :func:`flexarm.arm.load_arm`, with the package's meshes allowed.
+locked) through :func:`flexarm.load.load_arm`, with the package's meshes allowed.
 """
 
 from __future__ import annotations
@@ -10,8 +10,9 @@ import importlib.metadata
 from collections.abc import Sequence
 from pathlib import Path
 
-from flexarm.arm import Arm, load_arm
+from flexarm.arm import Arm
 from flexarm.errors import UrdfError
+from flexarm.load import load_arm
 
 #: Arms of the ``example-robot-data`` package (optional extra ``examples``) that
 #: :func:`load_example_arm` loads: name -> (URDF under ``robots/``, end effector,

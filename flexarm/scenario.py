@@ -38,9 +38,10 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from flexarm.arm import Arm, load_arm, urdf_path
+from flexarm.arm import Arm
 from flexarm.controllers import CONTROLLERS, Controller
 from flexarm.errors import FlexarmError, ScenarioError, TrajectoryError, UrdfError
+from flexarm.load import load_arm, urdf_path
 from flexarm.parameters import (
     flat_parameters,
     parameters,
@@ -126,7 +127,7 @@ class Scenario:
         return path
 
     def urdf(self) -> Path:
-        """The URDF file of ``[arm]`` (:func:`flexarm.arm.urdf_path`).
+        """The URDF file of ``[arm]`` (:func:`flexarm.load.urdf_path`).
 
         A path relative to the scenario file, ``flexarm:NAME`` for a shipped URDF, or the
         note's arm when ``urdf`` is absent.

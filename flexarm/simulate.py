@@ -1,31 +1,23 @@
-"""Closed-loop simulation: one run or many, integrated by one path.
+"""Closed-loop simulation of one run: what a run is, and everything before integrating it.
 
 A :class:`Run` is a plant, a controller, a trajectory, the settings
 (:class:`~flexarm.settings.SimulationSettings`) and the run's start and perturbations.
-Every run is integrated the same way, alone (:func:`simulate`) or among others
-(:func:`flexarm.batch.simulate_many`):
-
-* under RK45 (the default), by :mod:`flexarm.integrate`'s Dormand–Prince on the rows of
-  one :class:`~flexarm.loop.ClosedLoop` (a run alone is a loop of one row), so a run's
-  numbers do not depend on what else is integrated with it;
-* under another method (the controller's ``integration_method``, e.g. PD's LSODA, or the
-  run's ``method``), by scipy's ``solve_ivp`` on the same loop's row;
-* a run that RK45 finds stiff (the test of Hairer & Wanner, :mod:`flexarm.integrate`) or
-  whose step size collapses is integrated again from the start with LSODA, alone or in a
-  batch alike; the result names the method and why (``method``, ``method_reason``).
+:func:`prepare` checks it, finds its start, binds its controller, wires its blocks
+(:class:`~flexarm.loop.Blocks`) and cuts it into pieces; :mod:`flexarm.drive` integrates
+prepared runs, alone (:func:`simulate`, a batch of one) or among others
+(:func:`flexarm.batch.simulate_many`), by one path. The result names the method that ran
+and why (``method``, ``method_reason``).
 
 The trajectory's breakpoints (corners of the square, the end of the lap) and a
-disturbance's switches split the integration into smooth pieces, so no step straddles a
-jump of the desired velocity. The checks of a run are written once (:class:`_Watch`): its
-budget of evaluations, the step-size collapse, and divergence (in the loop).
+disturbance's switches split the integration into smooth pieces (:func:`_pieces`), so no
+step straddles a jump of the desired velocity.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -33,29 +25,21 @@ import numpy as np
 
 from flexarm.controllers.base import Controller, check_contract, observation_row
 from flexarm.disturbances import Actuators, Disturbance, SensorNoise, bind_perturbations
+from flexarm.drive import Outcome, Prepared, alone, integrate
 from flexarm.errors import (
     ControllerError,
-    EvaluationBudgetError,
     FlexarmError,
     SimulationError,
     SimulationSettingsError,
 )
 from flexarm.ik import check_reachable, default_seed, solve_ik
-from flexarm.integrate import STIFF_COUNT, Integration, Problem
-from flexarm.loop import Blocks, ClosedLoop, failure, sample
+from flexarm.integrate import Problem
+from flexarm.loop import Blocks, ClosedLoop
 from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
 from flexarm.result import SimulationResult
-from flexarm.settings import SimulationSettings, budget_message
-from flexarm.terms import TermsPass
+from flexarm.settings import SimulationSettings
 from flexarm.trajectory import Hold, Trajectory, separated
-
-#: The step-size collapse test: over every window of _WINDOW right-hand-side evaluations a
-#: run must advance at least _WINDOW x min_step in time (docs/simulation.md).
-_WINDOW = 10_000
-#: The method a run found stiff (or with a collapsed step) is integrated again with.
-STIFF_METHOD = "LSODA"
-_NO_BUDGET = np.iinfo(np.int64).max
 
 
 @dataclass(frozen=True)
@@ -91,35 +75,6 @@ class Run:
     noise: SensorNoise | None = None
     disturbance: Disturbance | None = None
     actuators: Actuators | None = None
-
-
-@dataclass(frozen=True)
-class Outcome:
-    """What became of one run.
-
-    Attributes:
-        result: the run, or None if it failed.
-        error: the error that stopped it (a :class:`~flexarm.errors.FlexarmError`), or None.
-        method: the integration method that ran.
-        batched: True when it was integrated by :mod:`flexarm.integrate` (RK45).
-        reason: why this method: ``"controller"`` (the law's ``integration_method``),
-            ``"run"`` (``settings.method``), ``"stiff at t = … s"``, ``"step collapse at
-            t = … s"``, or ``"setup"`` (the run failed before integrating).
-        steps, rejected_steps: accepted and rejected RK45 steps (0 for scipy runs).
-    """
-
-    result: SimulationResult | None
-    error: FlexarmError | None
-    method: str
-    batched: bool
-    reason: str
-    steps: int = 0
-    rejected_steps: int = 0
-
-    @property
-    def ok(self) -> bool:
-        """True when the run finished."""
-        return self.result is not None
 
 
 def simulate(
@@ -203,19 +158,6 @@ def simulate(
     return outcome.result
 
 
-@dataclass(frozen=True)
-class Prepared:
-    """A run ready to integrate (:func:`prepare`)."""
-
-    run: Run
-    blocks: Blocks
-    problem: Problem
-    method: str
-    reason: str
-    duration: float
-    progress: Callable[[str, float], None] | None = None
-
-
 def prepare(run: Run, reachable: Callable[..., object] = check_reachable,
             progress: Callable[[str, float, float], None] | None = None) -> Prepared:
     """Everything before integrating a run: its checks, start, loop and pieces.
@@ -280,7 +222,7 @@ def prepare(run: Run, reachable: Callable[..., object] = check_reachable,
     cuts, inputs = _pieces(switches, duration)
     problem = Problem(x0, cuts, inputs, samples, settings.rtol, settings.atol)
     tick = None if progress is None else (lambda phase, t: progress(phase, t, duration))
-    return Prepared(run, blocks, problem, method, reason, duration, tick)
+    return Prepared(settings, blocks, problem, method, reason, duration, tick)
 
 
 def _check_types(run: Run) -> None:
@@ -301,19 +243,6 @@ def _check_types(run: Run) -> None:
 def _raised(controller: Controller, where: str, exc: Exception) -> str:
     return (f"controller {controller.name!r} ({type(controller).__qualname__}) raised "
             f"{type(exc).__name__} in {where}: {exc}")
-
-
-def _sampled(p: Prepared, t: np.ndarray, X: np.ndarray, evaluations: int,
-             sampler: TermsPass | None = None) -> SimulationResult:
-    """:func:`~flexarm.loop.sample` of a run, a law's error there as the run's failure."""
-    try:
-        return sample(p.blocks, t, X, evaluations, sampler, progress=p.progress)
-    except FlexarmError:
-        raise
-    except Exception as exc:
-        raise SimulationError(
-            f"evaluating the outputs at the samples raised {type(exc).__name__}: {exc}"
-        ) from exc
 
 
 def _pieces(switches: tuple[float, ...], duration: float
@@ -345,217 +274,6 @@ def _pieces(switches: tuple[float, ...], duration: float
             lows[-1] = b  # merged into the piece's start: read from it on
     highs = [float(np.nextafter(b, -math.inf)) for b in [*cuts[1:], end]]
     return [*cuts, duration], list(zip(lows, highs, strict=True))
-
-
-class _Watch:
-    """The checks of a run, row by row: its budget of evaluations and the step collapse.
-
-    The budget: a run that needed more than ``max_evaluations`` fails
-    (:class:`~flexarm.errors.EvaluationBudgetError`, so a run that succeeds used at most
-    its budget). The collapse: over every window of _WINDOW evaluations a run must
-    advance at least _WINDOW x ``min_step`` (a relay torque chattering on q̇_m = 0 would
-    otherwise take millions of evaluations for half a simulated second).
-    """
-
-    def __init__(self, prepared: Sequence[Prepared]) -> None:
-        settings = [p.run.settings for p in prepared]
-        self.budget = np.array([_NO_BUDGET if s.max_evaluations is None
-                                else min(s.max_evaluations, _NO_BUDGET) for s in settings],
-                               dtype=np.int64)
-        self.min_step = np.array([s.min_step for s in settings])
-        self.next_window = np.full(len(settings), _WINDOW)
-        self.t_window = np.zeros(len(settings))
-        self.prepared = list(prepared)
-
-    def keep(self, mask: np.ndarray) -> None:
-        for name in ("budget", "min_step", "next_window", "t_window"):
-            setattr(self, name, getattr(self, name)[mask])
-        self.prepared = [p for p, k in zip(self.prepared, mask.tolist(), strict=True) if k]
-
-    def over_budget(self, evaluations: np.ndarray, t: np.ndarray, y: np.ndarray
-                    ) -> dict[int, FlexarmError]:
-        """The rows beyond their budget, with their errors."""
-        return {r: EvaluationBudgetError(failure(
-                    budget_message(int(self.budget[r])), float(t[r]), y[r],
-                    self.prepared[r].blocks.plant))
-                for r in np.flatnonzero(evaluations > self.budget).tolist()}
-
-    def collapsed(self, evaluations: np.ndarray, t: np.ndarray) -> list[int]:
-        """The rows whose step collapsed over their last window (each window once)."""
-        out = []
-        for r in np.flatnonzero(evaluations >= self.next_window).tolist():
-            if t[r] - self.t_window[r] < _WINDOW * self.min_step[r]:
-                out.append(r)
-            else:
-                self.next_window[r] += _WINDOW
-                self.t_window[r] = t[r]
-                tick = self.prepared[r].progress
-                if tick is not None:
-                    tick("integrating", float(t[r]))
-        return out
-
-    def collapse_message(self, r: int, t: float, method: str) -> str:
-        advance = t - self.t_window[r]
-        return (f"the integrator's step size collapsed ({_WINDOW} evaluations advanced "
-                f"{advance:.3g} s, {advance / _WINDOW:.3g} s each, below min_step = "
-                f"{self.min_step[r]:g} s: the loop is too stiff or discontinuous for {method})")
-
-
-def integrate(members: Sequence[Prepared], done: Callable[[int, Outcome], None],
-              detect_stiffness: bool = True) -> None:
-    """Integrate RK45 runs of one kind together (:func:`flexarm.loop.batch_key`).
-
-    ``done(i, outcome)`` is called for ``members[i]`` as it finishes, fails or is moved
-    to LSODA (stiff or collapsed: integrated again from the start, alone).
-    """
-    clock = time.perf_counter()
-    loop = ClosedLoop([p.blocks for p in members])
-    index = np.arange(len(members))
-    watch = _Watch(members)
-
-    def fail(r: int, what: str, t: float, y: np.ndarray) -> Exception:
-        return SimulationError(loop.failure(r, what, t, y))
-
-    rows = Integration([p.problem for p in members], loop.evaluate, fail,
-                       detect_stiffness=detect_stiffness)
-    samplers: dict[int, TermsPass] = {}  # Pinocchio's pass for the samples, one per arm
-    pieces = rows.piece.copy()
-    while len(rows):
-        failed: dict[int, Exception] = {}
-        finished = rows.attempt(failed)
-        for r, exc in watch.over_budget(rows.evaluations, rows.t, rows.y).items():
-            failed.setdefault(r, exc)  # also a run that finished beyond its budget
-        moved: dict[int, str] = {}
-        if detect_stiffness:
-            for r in np.flatnonzero(rows.stiff >= STIFF_COUNT).tolist():
-                moved[r] = f"stiff at t = {rows.t[r]:.6g} s"
-        for r in watch.collapsed(rows.evaluations, rows.t):
-            moved.setdefault(r, f"step collapse at t = {rows.t[r]:.6g} s")
-        for r in np.flatnonzero(rows.piece != pieces).tolist():
-            tick = watch.prepared[r].progress
-            if tick is not None:
-                tick("integrating", float(rows.t[r]))
-        pieces = rows.piece.copy()
-        leaving = set(failed) | set(moved) | set(finished)
-        if not leaving:
-            continue
-        for r in sorted(leaving):
-            i, p = int(index[r]), watch.prepared[r]
-            steps = (int(rows.steps[r]), int(rows.rejections[r]))
-            if r in failed:
-                error = failed[r]
-                assert isinstance(error, FlexarmError)
-                done(i, Outcome(None, error, "RK45", True, p.reason, *steps))
-            elif r in finished:  # done wins over a move decided on its last step
-                if p.progress is not None:
-                    p.progress("integrating", float(rows.t[r]))
-                arm = p.blocks.plant.arm
-                if id(arm) not in samplers:
-                    samplers[id(arm)] = TermsPass.of_arm(arm)
-                sampler = samplers[id(arm)]
-                try:
-                    result = _sampled(p, p.problem.samples.copy(), rows.output(r),
-                                      int(rows.evaluations[r]), sampler)
-                except FlexarmError as exc:
-                    done(i, Outcome(None, exc, "RK45", True, p.reason, *steps))
-                    continue
-                done(i, Outcome(_finish(result, p, "RK45", p.reason, clock), None, "RK45",
-                                True, p.reason, *steps))
-            else:
-                done(i, alone(p, STIFF_METHOD, moved[r]))
-        mask = np.ones(len(rows), dtype=bool)
-        mask[list(leaving)] = False
-        index = index[mask]
-        watch.keep(mask)
-        pieces = pieces[mask]
-        if not mask.any():
-            return
-        loop = loop.subset(mask.tolist())
-        rows.keep(mask, loop.evaluate)
-
-
-def alone(p: Prepared, method: str, reason: str) -> Outcome:
-    """The run integrated from the start by scipy's ``solve_ivp`` with ``method``.
-
-    On its loop's single row, with the same checks (divergence, budget, step collapse).
-    """
-    try:
-        result = _scipy(p, method, reason)
-    except FlexarmError as exc:
-        if reason not in ("controller", "run"):  # moved: say from where
-            exc = type(exc)(f"{exc} (integrated with {method} after RK45: {reason})")
-        return Outcome(None, exc, method, False, reason)
-    return Outcome(result, None, method, False, reason)
-
-
-def _scipy(p: Prepared, method: str, reason: str) -> SimulationResult:
-    # here, not at the top: scipy.integrate costs 0.3 s to import (scipy.special and
-    # scipy.optimize come with it), which the RK45 runs do not need
-    from scipy.integrate import solve_ivp
-
-    clock = time.perf_counter()
-    loop, problem = ClosedLoop([p.blocks]), p.problem
-    watch = _Watch([p])
-    evaluations = np.zeros(1, dtype=int)
-    window = [-math.inf, math.inf]
-    samples, cuts, duration = problem.samples, problem.cuts, p.duration
-
-    def checks_due() -> int:  # the evaluation at which the next check can fire
-        return min(int(watch.next_window[0]), int(watch.budget[0]) + 1)
-
-    due = [checks_due()]
-
-    def rhs(t: float, x: np.ndarray) -> np.ndarray:
-        T = np.array([min(max(t, window[0]), window[1])])
-        X = x[None]
-        evaluations[0] += 1
-        if evaluations[0] >= due[0]:
-            over = watch.over_budget(evaluations, T, X)
-            if over:
-                raise over[0]
-            if watch.collapsed(evaluations, T):
-                raise SimulationError(loop.failure(0, watch.collapse_message(0, t, method),
-                                                   t, x))
-            due[0] = checks_due()
-        failed: dict[int, Exception] = {}
-        dx = loop.evaluate(T, X, X, failed)
-        if failed:
-            raise failed[0]
-        return dx[0]
-
-    pieces_t, pieces_x = [], []
-    x = problem.y0
-    for a, b, (low, high) in zip(cuts[:-1], cuts[1:], problem.inputs, strict=True):
-        last = b == duration
-        inside = samples[(samples >= a) & ((samples <= b) if last else (samples < b))]
-        window[:] = [low, high]
-        sol = solve_ivp(rhs, (a, b), x, method=method, rtol=problem.rtol, atol=problem.atol,
-                        t_eval=inside if last else np.append(inside, b))
-        if sol.status != 0:  # the last output reached, or the piece's start before any
-            t_last, x_last = (sol.t[-1], sol.y[:, -1]) if sol.t.size else (a, x)
-            raise SimulationError(loop.failure(
-                0, f"the integrator failed ({sol.message})", t_last, x_last))
-        pieces_t.append(sol.t[: inside.size])
-        pieces_x.append(sol.y[:, : inside.size].T)
-        x = sol.y[:, -1]
-        failed: dict[int, Exception] = {}
-        loop.check(np.array([b]), x[None], failed)  # the next piece would start there
-        if failed:
-            raise failed[0]
-        if p.progress is not None:
-            p.progress("integrating", b)
-    result = _sampled(p, np.concatenate(pieces_t), np.concatenate(pieces_x),
-                      int(evaluations[0]))
-    return _finish(result, p, method, reason, clock)
-
-
-def _finish(result: SimulationResult, p: Prepared, method: str, reason: str,
-            clock: float) -> SimulationResult:
-    """The result with what the run's integration knows: time, method, plant, path."""
-    desired = p.blocks.desired
-    return dataclasses.replace(
-        result, wall_time_s=time.perf_counter() - clock, method=method, method_reason=reason,
-        plant=p.blocks.plant, trajectory=None if isinstance(desired, Hold) else desired)
 
 
 def _initial(value: np.ndarray | None, n: int, name: str) -> np.ndarray | None:

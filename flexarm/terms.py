@@ -75,7 +75,7 @@ class TermsPass:
         self._h = [data.nle for _, data, _ in self._pins]
         self._p = [data.oMf[frame].translation for _, data, frame in self._pins]
         self._buffers(arm0.model.nv)
-        rows = arm0._rows
+        rows = np.array(arm0.task.rows)
         # the task rows as a slice where they are contiguous (the planar arm's x, y)
         first = int(rows[0]) if rows.size else 0
         self._rows: slice | np.ndarray = (

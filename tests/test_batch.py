@@ -30,13 +30,13 @@ from flexarm.controllers.base import (
     observation_row,
     stack_observations,
 )
+from flexarm.drive import alone as scipy_alone
 from flexarm.errors import ControllerError, SimulationError
 from flexarm.fuzzy import OutputGains
 from flexarm.loop import Blocks, ClosedLoop
 from flexarm.plant import _solve_small
 from flexarm.reference import FORMS
 from flexarm.settings import SimulationSettings
-from flexarm.simulate import alone as scipy_alone
 from flexarm.simulate import prepare, simulate
 from flexarm.terms import TermsPass
 
@@ -306,7 +306,7 @@ def test_a_kept_terms_pass_reads_every_call_afresh(arm):
     """A batch keeps one TermsPass (each row its own Pinocchio data, read through views
     made once): called again at other states, in blocks of more rows than it has, and
     after dropping rows, every row is still Arm.terms at its own state."""
-    from flexarm.arm import shipped_urdf
+    from flexarm.load import shipped_urdf
     from flexarm.terms import TermsPass
 
     three = load_arm(shipped_urdf("three_link_planar.urdf"))
@@ -342,7 +342,7 @@ def test_a_kinematic_pass_is_the_full_pass_without_the_dynamics(arm):
     on the note's arm, a redundant planar arm and the 6-joint UR5 in gravity (where
     computeFrameJacobian would round otherwise), in blocks of more rows than the pass
     has."""
-    from flexarm.arm import shipped_urdf
+    from flexarm.load import shipped_urdf
     from flexarm.robots import load_example_arm
 
     rng = np.random.default_rng(9)
@@ -486,7 +486,7 @@ def test_a_batch_calls_each_kind_of_law_once_and_each_row_is_its_own_law(arm):
     law at its instant alone."""
     from flexarm.controllers import CompositeController
     from flexarm.fuzzy import InputGains
-    from flexarm.loop import law_groups
+    from flexarm.stacking import law_groups
 
     plant, observations = _observations(arm)
     laws = [FuzzyAdaptiveController(kv=20.0 + i, null_damping=0.5 * i)
@@ -540,7 +540,7 @@ def test_stacked_fields_are_the_broadcasts():
     """stack_fields (a batch's per-run gains) is np.array of each run's value broadcast
     to the common shape, to the bit: scalars, tuples and (n,) arrays; scalars alone
     become a column."""
-    from flexarm.loop import stack_fields
+    from flexarm.stacking import stack_fields
 
     laws = [FuzzyAdaptiveController(kv=35.0), FuzzyAdaptiveController(kv=(1.5, -0.0)),
             FuzzyAdaptiveController(kv=1e-300)]
@@ -572,7 +572,7 @@ def test_a_single_rows_pass_is_the_stacked_pass(arm):
     """A pass of one row (a single run's right-hand side) skips the stacking: the same
     bits as that row inside a pass of two, on the note's arm, a redundant arm and the UR5
     in gravity."""
-    from flexarm.arm import shipped_urdf
+    from flexarm.load import shipped_urdf
     from flexarm.robots import load_example_arm
 
     rng = np.random.default_rng(12)

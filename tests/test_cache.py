@@ -16,9 +16,9 @@ PACKAGE = Path(flexarm.__file__).parent
 #: prints λ(0), where numba's setting stands afterwards, and the folder numba caches the
 #: kernel in (its dispatcher's cache locator).
 KERNEL = ("from flexarm.fuzzy import note_gain_schedule; from flexarm.fuzzy.engine import "
-          "active_kernel, _kernel_module; print(note_gain_schedule().lambdas([0.0], [0.0])"
+          "active_kernel, kernel_module; print(note_gain_schedule().lambdas([0.0], [0.0])"
           "[0][0]); assert active_kernel() == 'numba'; import numba.core.config as c; "
-          "print(repr(c.CACHE_DIR)); print(_kernel_module().run_scaled._cache._cache_path)")
+          "print(repr(c.CACHE_DIR)); print(kernel_module().run_scaled._cache._cache_path)")
 
 
 def _numba_files(folder: Path) -> dict[Path, int]:

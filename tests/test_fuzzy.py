@@ -215,9 +215,9 @@ def kernel(request, monkeypatch):
             from flexarm.fuzzy import kernel as compiled
         except Exception as exc:  # as the engine does: no numba, the numpy path only
             pytest.skip(f"numba does not import: {exc}")
-        monkeypatch.setattr(engine, "_kernel_module", lambda: compiled)
+        monkeypatch.setattr(engine, "kernel_module", lambda: compiled)
     else:
-        monkeypatch.setattr(engine, "_kernel_module", lambda: None)
+        monkeypatch.setattr(engine, "kernel_module", lambda: None)
     assert engine.active_kernel() == request.param
     return request.param
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 import pytest
 
 import flexarm
-from flexarm.arm import shipped_urdf, shipped_urdf_names, urdf_path
 from flexarm.cli import main
 from flexarm.errors import ScenarioError, UrdfError
+from flexarm.load import shipped_urdf, shipped_urdf_names, urdf_path
 from flexarm.scenario import Scenario, load_scenario
 from flexarm.sweep import numeric_parameters
 

@@ -262,10 +262,10 @@ def test_laws_that_read_no_dynamics_give_the_same_outputs_without_them(nominal, 
     get): on the note's arm, and on a redundant arm in gravity with null-space damping
     (the gravity feed-forward and null-space branches). Spong's law, which reads M, is
     told apart (NaN torques), so the check can fail."""
-    from flexarm.arm import load_arm, shipped_urdf
     from flexarm.controllers import CONTROLLERS
     from flexarm.controllers.base import Observation
     from flexarm.joints import LinearJoints
+    from flexarm.load import load_arm, shipped_urdf
     from flexarm.plant import FlexibleJointArm
     from flexarm.terms import TermsPass
 

@@ -19,10 +19,10 @@ pytest.importorskip("distributed")
 
 from loopback import child_pids, dask_command, loopback, subprocess_env  # noqa: E402
 
-from flexarm.arm import shipped_urdf  # noqa: E402
 from flexarm.cli import main  # noqa: E402
 from flexarm.controllers import CONTROLLERS  # noqa: E402
 from flexarm.errors import ExportError, ScenarioError  # noqa: E402
+from flexarm.load import shipped_urdf  # noqa: E402
 from flexarm.reproduction.note import (  # noqa: E402
     NOTE_FUZZY_OVERSHOOT,
     is_note_arm,
@@ -43,7 +43,7 @@ from flexarm.sweep import (  # noqa: E402
     timeseries_path,
     write_report,
 )
-from flexarm.sweep.runner import MAX_CHUNK, _folder_lock, chunk_size  # noqa: E402
+from flexarm.sweep.runner import MAX_CHUNK, chunk_size, folder_lock  # noqa: E402
 from flexarm.sweep.spec import source_path  # noqa: E402
 from flexarm.sweep.worker import execute_run, execute_runs, payload  # noqa: E402
 
@@ -349,7 +349,7 @@ def test_store_never_replaces_a_done_run_and_counts_attempts(tmp_path):
 
 
 def test_one_sweep_at_a_time_per_folder(tmp_path):
-    with _folder_lock(tmp_path), pytest.raises(ExportError, match="in use by another sweep"):
+    with folder_lock(tmp_path), pytest.raises(ExportError, match="in use by another sweep"):
         run_sweep(_spec(duration=1.0), tmp_path, workers=1)
 
 

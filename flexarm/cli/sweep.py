@@ -69,13 +69,14 @@ def register(subparsers: Any) -> None:
 def add_cluster_options(parser: argparse.ArgumentParser) -> None:
     """``--workers N | --scheduler tcp://HOST:PORT`` (``flexarm sweep`` and ``flexarm tune``)."""
     where = parser.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=_at_least_one,
+    where.add_argument("--workers", type=at_least_one,
                        help="local worker processes (default: one per core)")
     where.add_argument("--scheduler", metavar="tcp://HOST:PORT", type=_scheduler_address,
                        help="run on an existing Dask cluster instead of a local one")
 
 
-def _at_least_one(text: str) -> int:
+def at_least_one(text: str) -> int:
+    """An argparse type: an integer >= 1 (``--workers``, ``--trials``)."""
     try:
         value = int(text)
     except ValueError:

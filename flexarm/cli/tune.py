@@ -12,7 +12,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from flexarm.cli.sweep import _at_least_one, add_cluster_options
+from flexarm.cli.sweep import add_cluster_options, at_least_one
 from flexarm.controllers import CONTROLLERS
 from flexarm.scenario import builtin_names
 
@@ -44,7 +44,7 @@ def register(subparsers: Any) -> None:
     tune.add_argument("--min-coverage", type=float, metavar="FRACTION",
                       help="a run whose path_coverage is below this makes the trial "
                            "infeasible (e.g. 0.98 with an overshoot objective)")
-    tune.add_argument("--trials", type=_at_least_one, default=50,
+    tune.add_argument("--trials", type=at_least_one, default=50,
                       help="finished trials the study should have (default 50)")
     tune.add_argument("--duration", type=float, help="simulated time of every run [s]")
     tune.add_argument("--seed", type=int, default=0, help="the sampler's seed (default 0)")

@@ -10,7 +10,7 @@ import argparse
 import json
 from pathlib import Path
 
-from flexarm.arm import urdf_path
+from flexarm.load import urdf_path
 from flexarm.urdf.edit import EDITABLE_FIELDS, LENGTH_MODES, edit_urdf, parse_changes
 from flexarm.urdf.summary import format_summary, urdf_summary
 

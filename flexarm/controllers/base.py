@@ -171,7 +171,7 @@ class Controller(ABC):
         (N, state_size). Row i of every result depends on row i alone. Where the runs of
         a batch have controllers that differ only in numeric parameters, the closed loop
         calls :meth:`law` once, on a controller whose numeric fields are stacked per row
-        (:func:`flexarm.loop.stack_fields`: a scalar becomes (N, 1), k values (N, k)): a
+        (:func:`flexarm.stacking.stack_fields`: a scalar becomes (N, 1), k values (N, k)): a
         law's arithmetic on its parameters broadcasts against the rows.
         """
 

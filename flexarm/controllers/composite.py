@@ -95,7 +95,7 @@ class TaskComposite(Controller):
         """−K_null N q̇ + g(q) [N·m] of the rows (module docstring); 0.0 when both are off.
 
         N = I − J⁺J by NumPy's stacked pseudo-inverse and products, one matrix per row;
-        g(q) row by row (the rows of one call share the arm, :func:`flexarm.loop.law_groups`).
+        g(q) row by row (the rows of one call share the arm, :func:`flexarm.stacking.law_groups`).
         """
         extra: np.ndarray | float = 0.0
         if self._null:

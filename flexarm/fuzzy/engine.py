@@ -85,7 +85,7 @@ _KERNEL_VARIABLE = "FLEXARM_FUZZY_KERNEL"
 
 
 @cache
-def _kernel_module() -> ModuleType | None:
+def kernel_module() -> ModuleType | None:
     """The compiled kernel module, or None for the numpy path (read once per process)."""
     choice = os.environ.get(_KERNEL_VARIABLE, "")
     if choice not in ("", *KERNELS):
@@ -110,11 +110,11 @@ def active_kernel() -> str:
     ``"numba"`` when numba imports, unless the environment variable
     ``FLEXARM_FUZZY_KERNEL`` says ``numpy``; both give the same numbers to rounding.
     """
-    return "numpy" if _kernel_module() is None else "numba"
+    return "numpy" if kernel_module() is None else "numba"
 
 
 @dataclass(frozen=True)
-class _Tables:
+class Tables:
     """Arrays compiled from one or more systems for the fast evaluation.
 
     S counts the input sets of all systems, R their rules, K their output sets. The P_k
@@ -165,8 +165,8 @@ def _sample(system: MamdaniSystem) -> tuple[NDArray[np.float64], NDArray[np.floa
     return y, w, sampled, centers
 
 
-def _compile(systems: tuple[MamdaniSystem, ...], columns: tuple[tuple[int, ...], ...]
-             ) -> _Tables:
+def compile_tables(systems: tuple[MamdaniSystem, ...], columns: tuple[tuple[int, ...], ...]
+             ) -> Tables:
     """Compile systems, system s reading input i from column ``columns[s][i]``."""
     n_premises = max(system.n_inputs for system in systems)
     set_column: list[int] = []
@@ -235,7 +235,7 @@ def _compile(systems: tuple[MamdaniSystem, ...], columns: tuple[tuple[int, ...],
         np.concatenate(blocks),
         *_bucket_index(blocks),
     )
-    return _Tables(
+    return Tables(
         set_column=np.array(set_column, dtype=np.intp),
         center=np.array(center),
         neg_half_inv_var=np.array(nhiv),
@@ -272,7 +272,7 @@ def _bucket_index(blocks: list[NDArray[np.float64]]) -> tuple[NDArray[np.int32],
     return index, bucket0
 
 
-def _fuzzify(t: _Tables, X: NDArray[np.float64]) -> NDArray[np.float64]:
+def fuzzify(t: Tables, X: NDArray[np.float64]) -> NDArray[np.float64]:
     """Fuzzification: memberships (N, S) of the inputs in every set, Eq. (16).
 
     The distance to the centre is clamped where the membership is exactly 0 or 1 in
@@ -293,7 +293,7 @@ def _fuzzify(t: _Tables, X: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.exp(d, out=d)
 
 
-def _infer(t: _Tables, mu: NDArray[np.float64]) -> NDArray[np.float64]:
+def infer(t: Tables, mu: NDArray[np.float64]) -> NDArray[np.float64]:
     """Inference: areas (N, R) of the implied sets.
 
     Firing strength = MIN over the premises (Eqs. 17-20); implied set = MIN of that
@@ -308,7 +308,7 @@ def _infer(t: _Tables, mu: NDArray[np.float64]) -> NDArray[np.float64]:
     return passed_not_passed[..., 0] + alpha * passed_not_passed[..., 1]
 
 
-def _defuzzify(t: _Tables, areas: NDArray[np.float64]) -> NDArray[np.float64] | None:
+def _defuzzify(t: Tables, areas: NDArray[np.float64]) -> NDArray[np.float64] | None:
     """Defuzzification: centre of gravity over the implied sets, Eq. (25), (N, n_systems).
 
     Returns None where a denominator is not > 0 (no rule fires, or a NaN input), for the
@@ -321,23 +321,23 @@ def _defuzzify(t: _Tables, areas: NDArray[np.float64]) -> NDArray[np.float64] | 
     return sums[:, 0::2] / den
 
 
-def _run_numpy(t: _Tables, X: NDArray[np.float64]) -> NDArray[np.float64] | None:
+def _run_numpy(t: Tables, X: NDArray[np.float64]) -> NDArray[np.float64] | None:
     """Fuzzification, inference and defuzzification of X (N, columns) -> (N, n_systems)."""
     if X.shape[0] == 0:
         return np.empty((0, t.num_den.shape[1] // 2))
-    return _defuzzify(t, _infer(t, _fuzzify(t, X)))
+    return _defuzzify(t, infer(t, fuzzify(t, X)))
 
 
-def _run_compiled(kernel: ModuleType, t: _Tables, X: NDArray[np.float64]
+def _run_compiled(kernel: ModuleType, t: Tables, X: NDArray[np.float64]
                   ) -> NDArray[np.float64] | None:
     """:func:`_run_numpy` by the compiled kernel (the same numbers to rounding)."""
     out, status = kernel.run(np.ascontiguousarray(X), *t.kernel_args)
     return out.T if status == kernel.OK else None
 
 
-def _run(t: _Tables, X: NDArray[np.float64]) -> NDArray[np.float64] | None:
+def _run(t: Tables, X: NDArray[np.float64]) -> NDArray[np.float64] | None:
     """Outputs (N, n_systems) of X (N, columns) by the active kernel; None where undefined."""
-    kernel = _kernel_module()
+    kernel = kernel_module()
     if kernel is None:
         return _run_numpy(t, X)
     return _run_compiled(kernel, t, X)
@@ -399,7 +399,7 @@ class MamdaniSystem:
     rules: tuple[Rule, ...]
     area_rule: Literal["trapezoid", "sum"] = "trapezoid"
     center_rule: Literal["parameter", "centroid"] = "parameter"
-    _tables: _Tables = field(init=False, repr=False, compare=False)
+    tables: Tables = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "input_sets", _check_input_sets(self.input_sets))
@@ -413,7 +413,7 @@ class MamdaniSystem:
         if self.center_rule not in CENTER_RULES:
             raise FuzzyError(
                 f"center_rule must be one of {CENTER_RULES}, got {self.center_rule!r}")
-        object.__setattr__(self, "_tables", _compile((self,), (tuple(range(self.n_inputs)),)))
+        object.__setattr__(self, "tables", compile_tables((self,), (tuple(range(self.n_inputs)),)))
 
     def __repr__(self) -> str:
         """A one-line summary: sets per input, rules, output sets and their universe.
@@ -479,7 +479,7 @@ class MamdaniSystem:
         return self._evaluate(X)
 
     def _evaluate(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
-        out = _run(self._tables, X)
+        out = _run(self.tables, X)
         if out is None:
             raise _no_output_error(X, "MamdaniSystem")
         return out[:, 0]
@@ -503,7 +503,7 @@ class MamdaniBank:
 
     systems: tuple[MamdaniSystem, ...]
     columns: tuple[tuple[int, ...], ...]
-    _tables: _Tables = field(init=False, repr=False, compare=False)
+    tables: Tables = field(init=False, repr=False, compare=False)
     _n_columns: int = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -529,7 +529,7 @@ class MamdaniBank:
                 raise FuzzyError(f"columns[{s}] must hold indices >= 0, got {cols}")
         object.__setattr__(self, "systems", systems)
         object.__setattr__(self, "columns", columns)
-        object.__setattr__(self, "_tables", _compile(systems, columns))
+        object.__setattr__(self, "tables", compile_tables(systems, columns))
         object.__setattr__(self, "_n_columns", 1 + max(max(c) for c in columns))
 
     def evaluate_many(self, X: ArrayLike) -> NDArray[np.float64]:
@@ -552,7 +552,7 @@ class MamdaniBank:
 
     def _evaluate(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
         """:meth:`evaluate_many` for a float array of the right shape (unchecked)."""
-        out = _run(self._tables, X)
+        out = _run(self.tables, X)
         if out is None:
             raise _no_output_error(X, "MamdaniBank")
         return out
@@ -574,7 +574,7 @@ class MamdaniBank:
         Returns:
             Outputs (n_systems, N), or None if an entry of a or b is not finite.
         """
-        return run_scaled("run_scaled", self._tables.kernel_args, self._evaluate, a, b, scaling)
+        return run_scaled("run_scaled", self.tables.kernel_args, self._evaluate, a, b, scaling)
 
 
 def run_scaled(kernel_function: str, kernel_args: tuple[Any, ...],
@@ -590,7 +590,7 @@ def run_scaled(kernel_function: str, kernel_args: tuple[Any, ...],
     Returns:
         Outputs (n_systems, N), or None if an entry of a or b is not finite.
     """
-    kernel = _kernel_module()  # looked up at call time (tests switch it)
+    kernel = kernel_module()  # looked up at call time (tests switch it)
     if kernel is not None:
         out, status = getattr(kernel, kernel_function)(a, b, scaling, *kernel_args)
         if status == kernel.OK:

@@ -60,9 +60,9 @@ from flexarm.fuzzy import engine
 from flexarm.fuzzy.engine import (
     MamdaniBank,
     MamdaniSystem,
-    _fuzzify,
-    _infer,
-    _Tables,
+    Tables,
+    fuzzify,
+    infer,
 )
 from flexarm.fuzzy.schedule import FuzzyGainSchedule, InputGains, OutputGains, scaled_lambdas
 from flexarm.fuzzy.sets import Gauss, GaussLeftShoulder, GaussRightShoulder, MembershipSet
@@ -172,7 +172,7 @@ class IntervalType2Bank:
             first += k
             starts.append(first)
         # one column per output set: the rules' areas summed by consequent, (R, K)
-        groups = np.zeros((bank._tables.num_den.shape[0], centers.size))
+        groups = np.zeros((bank.tables.num_den.shape[0], centers.size))
         rule, first = 0, 0
         for s in bank.systems:
             for _, k in s.rules:
@@ -201,8 +201,8 @@ class IntervalType2Bank:
                 rule_centers.append(float(centers[offset + c]))
             rule_starts.append(rule_starts[-1] + len(s.rules))
             offset += k
-        lo: tuple[Any, ...] = self._lower._tables.kernel_args
-        hi: tuple[Any, ...] = self._upper._tables.kernel_args
+        lo: tuple[Any, ...] = self._lower.tables.kernel_args
+        hi: tuple[Any, ...] = self._upper.tables.kernel_args
         width = max(lo[3].shape[1], hi[3].shape[1])  # pad the narrower bucket index
         buckets = np.stack([np.pad(b, ((0, 0), (0, width - b.shape[1])), mode="edge")
                             for b in (lo[3], hi[3])])
@@ -239,15 +239,15 @@ class IntervalType2Bank:
     def interval_areas(self, X: NDArray[np.float64]
                        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(A̲, Ā), each (N, K): the rules' lower and upper areas summed per output set."""
-        lower: _Tables = self._lower._tables
-        upper: _Tables = self._upper._tables
-        a_lo = _infer(lower, _fuzzify(lower, X)) @ self._groups
-        a_hi = _infer(upper, _fuzzify(upper, X)) @ self._groups
+        lower: Tables = self._lower.tables
+        upper: Tables = self._upper.tables
+        a_lo = infer(lower, fuzzify(lower, X)) @ self._groups
+        a_hi = infer(upper, fuzzify(upper, X)) @ self._groups
         return a_lo, a_hi
 
     def _run(self, X: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """Outputs (N, n_systems) by the active kernel; None where undefined."""
-        kernel = engine._kernel_module()  # looked up at call time (tests switch it)
+        kernel = engine.kernel_module()  # looked up at call time (tests switch it)
         if kernel is not None:
             out, status = kernel.run_type2(np.ascontiguousarray(X), *self._args)
             return out.T if status == kernel.OK else None

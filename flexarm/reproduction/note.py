@@ -15,7 +15,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from flexarm.arm import load_arm, shipped_urdf
+from flexarm.load import load_arm, shipped_urdf
 
 #: The two plants of the note's robustness test (Sec. V): stiffness k [N·m/rad] -> label.
 NOTE_STIFFNESS = {500.0: "note: nominal, k = 500", 200.0: "note: uncertain, k = 200"}
@@ -28,7 +28,7 @@ def is_note_arm(definition: Mapping[str, Any]) -> bool:
 
     True when the base scenario's ``[arm]`` is the note's arm and no variation changes it:
 
-    * ``arm.urdf`` absent (the default, :func:`flexarm.arm.shipped_urdf`) or a file with
+    * ``arm.urdf`` absent (the default, :func:`flexarm.load.shipped_urdf`) or a file with
       exactly the shipped file's content (the repository's ``urdf/two_link_planar.urdf``);
     * no ``arm.links`` changes, no locked joints, no ``arm.end_effector`` other than the
       default frame;

@@ -24,7 +24,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from flexarm.arm import shipped_urdf
+from flexarm.load import shipped_urdf
 from flexarm.reproduction.note import NOTE_FUZZY_OVERSHOOT
 from flexarm.scenario import load_scenario
 from flexarm.sweep.runner import chunk_size

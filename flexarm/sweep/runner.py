@@ -90,7 +90,7 @@ class SweepSummary:
 
 
 @contextlib.contextmanager
-def _folder_lock(folder: Path, what: str = "sweep") -> Iterator[None]:
+def folder_lock(folder: Path, what: str = "sweep") -> Iterator[None]:
     """An exclusive lock on ``folder/.lock`` for this process (advisory, POSIX only).
 
     ``what`` names the holder in the message (``"sweep"``, ``"tune"``).
@@ -144,7 +144,7 @@ def _json(text: str) -> dict[str, Any]:
     return dict(json.loads(text))
 
 
-def _lost(run: Run, future: Any) -> dict[str, Any]:
+def lost_outcome(run: Run, future: Any) -> dict[str, Any]:
     """The outcome of a task Dask could not run (its worker died, ...)."""
     try:
         exc = future.exception()
@@ -197,7 +197,7 @@ def run_sweep(
     runs = spec.runs()
     created = not out.exists()
     try:
-        with _folder_lock(out), ResultStore(out) as store:
+        with folder_lock(out), ResultStore(out) as store:
             return _run_in(spec, runs, out, store, workers, scheduler, retry_failed,
                            keep_timeseries, progress)
     except ExportError:
@@ -295,7 +295,7 @@ def _execute(
                         "runs stored so far are kept: run the same command again to resume"
                     )
                 else:
-                    outcomes = [_lost(run, future) for run in chunk]
+                    outcomes = [lost_outcome(run, future) for run in chunk]
                 for run, outcome in zip(chunk, outcomes, strict=True):
                     series = outcome.get("timeseries")
                     if series is not None:

@@ -335,7 +335,7 @@ def source_path(label: str) -> Path | None:
     return Path(label)
 
 
-def _plain(data: Mapping[str, Any]) -> dict[str, Any]:
+def plain_data(data: Mapping[str, Any]) -> dict[str, Any]:
     """A deep copy of scenario data as plain JSON types (dicts, lists, str, numbers)."""
     return json.loads(canonical_json(data))
 
@@ -514,7 +514,7 @@ class SweepSpec:
     def runs(self) -> list[Run]:
         """Every run of the sweep, in design order (points, then controllers)."""
         source = source_label(self.scenario)
-        bases = {c: _plain(self._base(c).data) for c in self.controllers}
+        bases = {c: plain_data(self._base(c).data) for c in self.controllers}
         runs: list[Run] = []
         for index, point in enumerate(self.points()):
             for c in self.controllers:
@@ -539,7 +539,7 @@ class SweepSpec:
         return {
             "scenario": self.scenario.name,
             "source": source_label(self.scenario),
-            "base": _plain(self.scenario.data),
+            "base": plain_data(self.scenario.data),
             "controllers": list(self.controllers),
             "variations": [_variation_data(v) for v in self.variations],
             "design": self.design,

@@ -73,9 +73,9 @@ def portable(scenario: Scenario) -> dict[str, Any]:
     from flexarm.controllers import CONTROLLERS
     from flexarm.parameters import parameters
     from flexarm.schema import component_class
-    from flexarm.sweep.spec import _plain
+    from flexarm.sweep.spec import plain_data
 
-    data = _plain(scenario.data)
+    data = plain_data(scenario.data)
     arm = data.get("arm", {})
     if "urdf" in arm:
         arm["urdf"] = str(scenario.resolve(arm["urdf"]).resolve())

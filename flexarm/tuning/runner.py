@@ -32,7 +32,7 @@ from typing import Any
 from flexarm.errors import ClusterError, ExportError, ScenarioError, Terminated
 from flexarm.scenario import Scenario
 from flexarm.sweep.cluster import Connection, check_main_guard, open_cluster
-from flexarm.sweep.runner import _folder_lock, _lost
+from flexarm.sweep.runner import folder_lock, lost_outcome
 from flexarm.sweep.worker import execute_run, payload
 from flexarm.tuning.report import trial_status, write_outputs
 from flexarm.tuning.spec import TuneSpec
@@ -324,7 +324,7 @@ def run_tune(
         check_main_guard()  # before anything is written
     out = Path(out)
     ran, execution, description = 0, 0.0, ""
-    with _folder_lock(out, "tune"):
+    with folder_lock(out, "tune"):
         study = open_study(out, spec)
         recovered = _recover(study)
         if "start" not in study.user_attrs:
@@ -457,7 +457,7 @@ def _execute(study: Any, spec: TuneSpec, connection: Connection, trials: int,
                                        "cancelled); the finished trials are kept: run the "
                                        "same command again to resume")
                 else:
-                    outcome = _lost(run, future)
+                    outcome = lost_outcome(run, future)
                 future.release()
                 item.outcomes[index] = outcome
                 if outcome["status"] != "done" and item.trial is not None:

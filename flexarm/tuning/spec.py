@@ -32,9 +32,9 @@ from flexarm.metrics import Metrics
 from flexarm.scenario import Scenario
 from flexarm.sweep.spec import (
     Run,
-    _plain,
     check_path,
     parse_number,
+    plain_data,
     rounded,
     run_id,
     set_value,
@@ -279,7 +279,7 @@ class TuneSpec:
         runs = []
         point = tuple((p.path, rounded(values[p.path])) for p in self.params)
         for index, base in enumerate(self.bases):
-            data = _plain(base.data)
+            data = plain_data(base.data)
             for path, value in point:
                 set_value(data, path, value)
             source = source_label(base)
@@ -292,7 +292,7 @@ class TuneSpec:
         """One run per scenario as given: its own values of the tuned paths (before tuning)."""
         runs = []
         for index, base in enumerate(self.bases):
-            data = _plain(base.data)
+            data = plain_data(base.data)
             source = source_label(base)
             kind = str(data["controller"]["kind"])
             runs.append(Run(id=run_id(source, data, kind, {}) + "-baseline", seq=index,
@@ -301,7 +301,7 @@ class TuneSpec:
 
     def scenario_with(self, index: int, values: Mapping[str, float]) -> Scenario:
         """Scenario ``index`` as run, with the parameters set to ``values`` (rounded)."""
-        data = copy.deepcopy(_plain(self.bases[index].data))
+        data = copy.deepcopy(plain_data(self.bases[index].data))
         for p in self.params:
             set_value(data, p.path, rounded(values[p.path]))
         return Scenario(data, self.bases[index].source)
@@ -310,7 +310,7 @@ class TuneSpec:
         """The tune as plain data: what the study records and compares on a resume."""
         return {
             "version": DEFINITION_VERSION,
-            "scenarios": [{"name": s.name, "source": source_label(s), "content": _plain(s.data)}
+            "scenarios": [{"name": s.name, "source": source_label(s), "content": plain_data(s.data)}
                           for s in self.bases],
             "params": [{"path": p.path, "low": p.low, "high": p.high, "log": p.log}
                        for p in self.params],

@@ -7,5 +7,5 @@
 
 The arm itself (:mod:`flexarm.arm`) loads a checked URDF into Pinocchio. The URDF files
 flexarm ships live in the top-level ``urdf/`` folder of the source tree, reached as
-``flexarm/urdf/files`` (:func:`flexarm.arm.shipped_urdf`).
+``flexarm/urdf/files`` (:func:`flexarm.load.shipped_urdf`).
 """

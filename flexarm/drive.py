@@ -1,0 +1,304 @@
+"""Integrating prepared runs (:func:`flexarm.simulate.prepare`), one or many, by one path.
+
+* Under RK45, :func:`integrate` steps the rows of one :class:`~flexarm.loop.ClosedLoop`
+  with :mod:`flexarm.integrate`'s Dormand–Prince, each run its own steps, so a run's
+  numbers do not depend on what else is integrated with it.
+* Under another method, :func:`alone` integrates the run's single row with scipy's
+  ``solve_ivp`` (imported only then).
+* A run that RK45 finds stiff, or whose step size collapses, is integrated again from the
+  start with LSODA (:data:`STIFF_METHOD`), alone or in a batch alike.
+
+The checks of a run are written once (:class:`_Watch`): its budget of evaluations and
+the step-size collapse; divergence is the loop's own check.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexarm.errors import EvaluationBudgetError, FlexarmError, SimulationError
+from flexarm.integrate import STIFF_COUNT, Integration, Problem
+from flexarm.loop import Blocks, ClosedLoop, failure, sample
+from flexarm.result import SimulationResult
+from flexarm.settings import SimulationSettings, budget_message
+from flexarm.terms import TermsPass
+from flexarm.trajectory import Hold
+
+#: The step-size collapse test: over every window of _WINDOW right-hand-side evaluations a
+#: run must advance at least _WINDOW x min_step in time (docs/simulation.md).
+_WINDOW = 10_000
+#: The method a run found stiff (or with a collapsed step) is integrated again with.
+STIFF_METHOD = "LSODA"
+_NO_BUDGET = np.iinfo(np.int64).max
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What became of one run.
+
+    Attributes:
+        result: the run, or None if it failed.
+        error: the error that stopped it (a :class:`~flexarm.errors.FlexarmError`), or None.
+        method: the integration method that ran.
+        batched: True when it was integrated by :mod:`flexarm.integrate` (RK45).
+        reason: why this method: ``"controller"`` (the law's ``integration_method``),
+            ``"run"`` (``settings.method``), ``"stiff at t = … s"``, ``"step collapse at
+            t = … s"``, or ``"setup"`` (the run failed before integrating).
+        steps, rejected_steps: accepted and rejected RK45 steps (0 for scipy runs).
+    """
+
+    result: SimulationResult | None
+    error: FlexarmError | None
+    method: str
+    batched: bool
+    reason: str
+    steps: int = 0
+    rejected_steps: int = 0
+
+    @property
+    def ok(self) -> bool:
+        """True when the run finished."""
+        return self.result is not None
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """A run ready to integrate (:func:`prepare`)."""
+
+    settings: SimulationSettings
+    blocks: Blocks
+    problem: Problem
+    method: str
+    reason: str
+    duration: float
+    progress: Callable[[str, float], None] | None = None
+
+
+def _sampled(p: Prepared, t: np.ndarray, X: np.ndarray, evaluations: int,
+             sampler: TermsPass | None = None) -> SimulationResult:
+    """:func:`~flexarm.loop.sample` of a run, a law's error there as the run's failure."""
+    try:
+        return sample(p.blocks, t, X, evaluations, sampler, progress=p.progress)
+    except FlexarmError:
+        raise
+    except Exception as exc:
+        raise SimulationError(
+            f"evaluating the outputs at the samples raised {type(exc).__name__}: {exc}"
+        ) from exc
+
+
+class _Watch:
+    """The checks of a run, row by row: its budget of evaluations and the step collapse.
+
+    The budget: a run that needed more than ``max_evaluations`` fails
+    (:class:`~flexarm.errors.EvaluationBudgetError`, so a run that succeeds used at most
+    its budget). The collapse: over every window of _WINDOW evaluations a run must
+    advance at least _WINDOW x ``min_step`` (a relay torque chattering on q̇_m = 0 would
+    otherwise take millions of evaluations for half a simulated second).
+    """
+
+    def __init__(self, prepared: Sequence[Prepared]) -> None:
+        settings = [p.settings for p in prepared]
+        self.budget = np.array([_NO_BUDGET if s.max_evaluations is None
+                                else min(s.max_evaluations, _NO_BUDGET) for s in settings],
+                               dtype=np.int64)
+        self.min_step = np.array([s.min_step for s in settings])
+        self.next_window = np.full(len(settings), _WINDOW)
+        self.t_window = np.zeros(len(settings))
+        self.prepared = list(prepared)
+
+    def keep(self, mask: np.ndarray) -> None:
+        for name in ("budget", "min_step", "next_window", "t_window"):
+            setattr(self, name, getattr(self, name)[mask])
+        self.prepared = [p for p, k in zip(self.prepared, mask.tolist(), strict=True) if k]
+
+    def over_budget(self, evaluations: np.ndarray, t: np.ndarray, y: np.ndarray
+                    ) -> dict[int, FlexarmError]:
+        """The rows beyond their budget, with their errors."""
+        return {r: EvaluationBudgetError(failure(
+                    budget_message(int(self.budget[r])), float(t[r]), y[r],
+                    self.prepared[r].blocks.plant))
+                for r in np.flatnonzero(evaluations > self.budget).tolist()}
+
+    def collapsed(self, evaluations: np.ndarray, t: np.ndarray) -> list[int]:
+        """The rows whose step collapsed over their last window (each window once)."""
+        out = []
+        for r in np.flatnonzero(evaluations >= self.next_window).tolist():
+            if t[r] - self.t_window[r] < _WINDOW * self.min_step[r]:
+                out.append(r)
+            else:
+                self.next_window[r] += _WINDOW
+                self.t_window[r] = t[r]
+                tick = self.prepared[r].progress
+                if tick is not None:
+                    tick("integrating", float(t[r]))
+        return out
+
+    def collapse_message(self, r: int, t: float, method: str) -> str:
+        advance = t - self.t_window[r]
+        return (f"the integrator's step size collapsed ({_WINDOW} evaluations advanced "
+                f"{advance:.3g} s, {advance / _WINDOW:.3g} s each, below min_step = "
+                f"{self.min_step[r]:g} s: the loop is too stiff or discontinuous for {method})")
+
+
+def integrate(members: Sequence[Prepared], done: Callable[[int, Outcome], None],
+              detect_stiffness: bool = True) -> None:
+    """Integrate RK45 runs of one kind together (:func:`flexarm.loop.batch_key`).
+
+    ``done(i, outcome)`` is called for ``members[i]`` as it finishes, fails or is moved
+    to LSODA (stiff or collapsed: integrated again from the start, alone).
+    """
+    clock = time.perf_counter()
+    loop = ClosedLoop([p.blocks for p in members])
+    index = np.arange(len(members))
+    watch = _Watch(members)
+
+    def fail(r: int, what: str, t: float, y: np.ndarray) -> Exception:
+        return SimulationError(loop.failure(r, what, t, y))
+
+    rows = Integration([p.problem for p in members], loop.evaluate, fail,
+                       detect_stiffness=detect_stiffness)
+    samplers: dict[int, TermsPass] = {}  # Pinocchio's pass for the samples, one per arm
+    pieces = rows.piece.copy()
+    while len(rows):
+        failed: dict[int, Exception] = {}
+        finished = rows.attempt(failed)
+        for r, exc in watch.over_budget(rows.evaluations, rows.t, rows.y).items():
+            failed.setdefault(r, exc)  # also a run that finished beyond its budget
+        moved: dict[int, str] = {}
+        if detect_stiffness:
+            for r in np.flatnonzero(rows.stiff >= STIFF_COUNT).tolist():
+                moved[r] = f"stiff at t = {rows.t[r]:.6g} s"
+        for r in watch.collapsed(rows.evaluations, rows.t):
+            moved.setdefault(r, f"step collapse at t = {rows.t[r]:.6g} s")
+        for r in np.flatnonzero(rows.piece != pieces).tolist():
+            tick = watch.prepared[r].progress
+            if tick is not None:
+                tick("integrating", float(rows.t[r]))
+        pieces = rows.piece.copy()
+        leaving = set(failed) | set(moved) | set(finished)
+        if not leaving:
+            continue
+        for r in sorted(leaving):
+            i, p = int(index[r]), watch.prepared[r]
+            steps = (int(rows.steps[r]), int(rows.rejections[r]))
+            if r in failed:
+                error = failed[r]
+                assert isinstance(error, FlexarmError)
+                done(i, Outcome(None, error, "RK45", True, p.reason, *steps))
+            elif r in finished:  # done wins over a move decided on its last step
+                if p.progress is not None:
+                    p.progress("integrating", float(rows.t[r]))
+                arm = p.blocks.plant.arm
+                if id(arm) not in samplers:
+                    samplers[id(arm)] = TermsPass.of_arm(arm)
+                sampler = samplers[id(arm)]
+                try:
+                    result = _sampled(p, p.problem.samples.copy(), rows.output(r),
+                                      int(rows.evaluations[r]), sampler)
+                except FlexarmError as exc:
+                    done(i, Outcome(None, exc, "RK45", True, p.reason, *steps))
+                    continue
+                done(i, Outcome(_finish(result, p, "RK45", p.reason, clock), None, "RK45",
+                                True, p.reason, *steps))
+            else:
+                done(i, alone(p, STIFF_METHOD, moved[r]))
+        mask = np.ones(len(rows), dtype=bool)
+        mask[list(leaving)] = False
+        index = index[mask]
+        watch.keep(mask)
+        pieces = pieces[mask]
+        if not mask.any():
+            return
+        loop = loop.subset(mask.tolist())
+        rows.keep(mask, loop.evaluate)
+
+
+def alone(p: Prepared, method: str, reason: str) -> Outcome:
+    """The run integrated from the start by scipy's ``solve_ivp`` with ``method``.
+
+    On its loop's single row, with the same checks (divergence, budget, step collapse).
+    """
+    try:
+        result = _scipy(p, method, reason)
+    except FlexarmError as exc:
+        if reason not in ("controller", "run"):  # moved: say from where
+            exc = type(exc)(f"{exc} (integrated with {method} after RK45: {reason})")
+        return Outcome(None, exc, method, False, reason)
+    return Outcome(result, None, method, False, reason)
+
+
+def _scipy(p: Prepared, method: str, reason: str) -> SimulationResult:
+    # here, not at the top: scipy.integrate costs 0.3 s to import (scipy.special and
+    # scipy.optimize come with it), which the RK45 runs do not need
+    from scipy.integrate import solve_ivp
+
+    clock = time.perf_counter()
+    loop, problem = ClosedLoop([p.blocks]), p.problem
+    watch = _Watch([p])
+    evaluations = np.zeros(1, dtype=int)
+    window = [-math.inf, math.inf]
+    samples, cuts, duration = problem.samples, problem.cuts, p.duration
+
+    def checks_due() -> int:  # the evaluation at which the next check can fire
+        return min(int(watch.next_window[0]), int(watch.budget[0]) + 1)
+
+    due = [checks_due()]
+
+    def rhs(t: float, x: np.ndarray) -> np.ndarray:
+        T = np.array([min(max(t, window[0]), window[1])])
+        X = x[None]
+        evaluations[0] += 1
+        if evaluations[0] >= due[0]:
+            over = watch.over_budget(evaluations, T, X)
+            if over:
+                raise over[0]
+            if watch.collapsed(evaluations, T):
+                raise SimulationError(loop.failure(0, watch.collapse_message(0, t, method),
+                                                   t, x))
+            due[0] = checks_due()
+        failed: dict[int, Exception] = {}
+        dx = loop.evaluate(T, X, X, failed)
+        if failed:
+            raise failed[0]
+        return dx[0]
+
+    pieces_t, pieces_x = [], []
+    x = problem.y0
+    for a, b, (low, high) in zip(cuts[:-1], cuts[1:], problem.inputs, strict=True):
+        last = b == duration
+        inside = samples[(samples >= a) & ((samples <= b) if last else (samples < b))]
+        window[:] = [low, high]
+        sol = solve_ivp(rhs, (a, b), x, method=method, rtol=problem.rtol, atol=problem.atol,
+                        t_eval=inside if last else np.append(inside, b))
+        if sol.status != 0:  # the last output reached, or the piece's start before any
+            t_last, x_last = (sol.t[-1], sol.y[:, -1]) if sol.t.size else (a, x)
+            raise SimulationError(loop.failure(
+                0, f"the integrator failed ({sol.message})", t_last, x_last))
+        pieces_t.append(sol.t[: inside.size])
+        pieces_x.append(sol.y[:, : inside.size].T)
+        x = sol.y[:, -1]
+        failed: dict[int, Exception] = {}
+        loop.check(np.array([b]), x[None], failed)  # the next piece would start there
+        if failed:
+            raise failed[0]
+        if p.progress is not None:
+            p.progress("integrating", b)
+    result = _sampled(p, np.concatenate(pieces_t), np.concatenate(pieces_x),
+                      int(evaluations[0]))
+    return _finish(result, p, method, reason, clock)
+
+
+def _finish(result: SimulationResult, p: Prepared, method: str, reason: str,
+            clock: float) -> SimulationResult:
+    """The result with what the run's integration knows: time, method, plant, path."""
+    desired = p.blocks.desired
+    return dataclasses.replace(
+        result, wall_time_s=time.perf_counter() - clock, method=method, method_reason=reason,
+        plant=p.blocks.plant, trajectory=None if isinstance(desired, Hold) else desired)

@@ -1,0 +1,124 @@
+"""Many runs as the rows of one array: components stacked per row, rows grouped by kind.
+
+The closed loop (:mod:`flexarm.loop`) evaluates N runs at once. A component whose
+methods are element-wise (a joint model, the reference model, a controller's law) serves
+all of its rows as one object whose numeric fields are stacked per row
+(:func:`stack_fields`); rows whose components differ in anything else are grouped
+(:func:`law_groups`, :func:`fixed_fields`, :func:`same_trajectory`).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from flexarm.controllers.base import Controller, InstantController
+
+
+def stack_fields(components: Sequence[Any]) -> Any:
+    """One dataclass whose numeric fields are stacked per run: (N, 1) or (N, k).
+
+    The joint models, reference models and controllers of a loop's rows (equal in their
+    other fields, :func:`batch_key`, :func:`law_groups`); their element-wise methods then
+    evaluate all rows at once. A field given as a scalar in some rows and as k values in
+    others is broadcast to k values.
+    """
+    first = components[0]
+    out = copy.copy(first)
+    for f in dataclasses.fields(first):
+        if _numeric(getattr(first, f.name)):
+            values = [np.asarray(getattr(c, f.name), dtype=float) for c in components]
+            value = np.array(np.broadcast_arrays(*values) if len({v.shape for v in values}) > 1
+                             else values)
+            object.__setattr__(out, f.name, value[:, None] if value.ndim == 1 else value)
+    return out
+
+
+def law_groups(controllers: Sequence[Controller]) -> list[tuple[Controller, slice | np.ndarray]]:
+    """The rows' controllers as (controller, its rows) with one :meth:`Controller.law` each.
+
+    Rows whose controllers are of one class and equal but for their numeric fields (their
+    other fields equal, or the same object where they do not take part in equality, as a
+    bound arm) share one call, on their controllers' :func:`stack_fields`. An
+    :class:`~flexarm.controllers.base.InstantController` is never stacked: it shares a
+    call only with rows of the same object, which it evaluates row by row. A group of one
+    object (one row, or rows of the very same controller) is that controller, unstacked.
+    """
+    groups: list[list[int]] = []
+    for i, c in enumerate(controllers):
+        for rows in groups:
+            if _same_kind(controllers[rows[0]], c):
+                rows.append(i)
+                break
+        else:
+            groups.append([i])
+    out: list[tuple[Controller, slice | np.ndarray]] = []
+    for rows in groups:
+        first = controllers[rows[0]]
+        if len(rows) == 1:
+            out.append((first, slice(rows[0], rows[0] + 1)))
+        elif all(controllers[r] is first for r in rows):  # one object: nothing to stack
+            out.append((first, np.array(rows)))
+        else:
+            out.append((stack_fields([controllers[r] for r in rows]), np.array(rows)))
+    return out
+
+
+def _same_kind(a: Controller, b: Controller) -> bool:
+    """Whether two controllers can share one stacked call of their law (:func:`law_groups`)."""
+    if a is b:
+        return True
+    if (type(a) is not type(b) or isinstance(a, InstantController)
+            or not dataclasses.is_dataclass(a)):
+        return False
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if _numeric(x) and _numeric(y):
+            continue
+        if not (x is y or (f.compare and _equal(x, y))):
+            return False
+    return True
+
+
+def _equal(x: Any, y: Any) -> bool:
+    """Equality of two field values, arrays entry by entry."""
+    if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+        return bool(np.array_equal(x, y))
+    return bool(x == y)
+
+
+def fixed_fields(component: Any) -> tuple[Any, ...]:
+    """The class and the non-numeric fields of a dataclass (those rows cannot stack)."""
+    return (type(component),) + tuple(
+        (f.name, getattr(component, f.name)) for f in dataclasses.fields(component)
+        if not _numeric(getattr(component, f.name)))
+
+
+def _numeric(value: Any) -> bool:
+    """A number, an array, or a tuple of numbers (what :func:`stack_fields` stacks)."""
+    if isinstance(value, tuple):
+        return bool(value) and all(_number(v) for v in value)
+    return _number(value) or isinstance(value, np.ndarray)
+
+
+def _number(value: Any) -> bool:
+    return not isinstance(value, bool | np.bool_) and isinstance(
+        value, int | float | np.floating | np.integer)
+
+
+def same_trajectory(a: Any, b: Any) -> bool:
+    """The same object, or equal dataclasses (arrays compared entry by entry)."""
+    if a is b:
+        return True
+    if type(a) is not type(b) or not dataclasses.is_dataclass(a):
+        return False
+    for f in dataclasses.fields(a):
+        if f.compare:
+            x, y = getattr(a, f.name), getattr(b, f.name)
+            if not _equal(x, y):
+                return False
+    return True
