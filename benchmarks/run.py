@@ -263,7 +263,8 @@ def bench_batch(quick: bool, workers: int = 2) -> dict[str, Any]:
 
 def _stiffness_tasks(count: int, duration: float = 20.0) -> list[dict[str, Any]]:
     """The sweep's payloads: nominal fuzzy runs, k = 100..1000 N·m/rad, ``duration`` s."""
-    from flexarm.sweep.spec import SweepSpec, parse_variation
+    from flexarm.sweep.spec import SweepSpec
+    from flexarm.sweep.variation import parse_variation
     from flexarm.sweep.worker import payload
 
     spec = SweepSpec(scenario=load_scenario("nominal"), controllers=("fuzzy",),

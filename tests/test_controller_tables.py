@@ -7,7 +7,8 @@ import pytest
 from flexarm.errors import ScenarioError
 from flexarm.scenario import Scenario, load_scenario
 from flexarm.schema import controller_tables
-from flexarm.sweep.spec import Grid, SweepSpec
+from flexarm.sweep.spec import SweepSpec
+from flexarm.sweep.variation import Grid
 
 TOML = """
 [controller]

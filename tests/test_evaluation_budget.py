@@ -144,8 +144,8 @@ def test_a_tune_trial_over_budget_is_infeasible_with_the_budget_as_reason():
     pytest.importorskip("optuna")
     pytest.importorskip("distributed")
     from flexarm.sweep.worker import execute_run
-    from flexarm.tuning.runner import evaluate_trial
     from flexarm.tuning.spec import make_spec
+    from flexarm.tuning.study import evaluate_trial
 
     spec = make_spec([_budgeted(50), _budgeted(100_000)],
                      {"controller.kv": (10.0, 100.0, "log")})

@@ -150,7 +150,8 @@ def _dask_logging_quiet(debug: bool) -> Iterator[None]:
 def _sweep(args: argparse.Namespace) -> None:
     from flexarm.scenario import load_scenario
     from flexarm.sweep.runner import run_sweep
-    from flexarm.sweep.spec import SweepSpec, parse_variation
+    from flexarm.sweep.spec import SweepSpec
+    from flexarm.sweep.variation import parse_variation
 
     if args.seed is not None and args.samples is None:
         raise ScenarioError("--seed needs --samples (the random design)")

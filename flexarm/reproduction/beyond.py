@@ -112,8 +112,9 @@ def monte_carlo(footprint: float, out: Path, samples: int, workers: int | None
     is the nominal one with noise on; the sweep draws joints.stiffness and noise.seed.
     """
     from flexarm.sweep.runner import run_sweep
-    from flexarm.sweep.spec import SweepSpec, parse_variation
+    from flexarm.sweep.spec import SweepSpec
     from flexarm.sweep.store import ResultStore
+    from flexarm.sweep.variation import parse_variation
 
     variations = (parse_variation(STIFFNESS), parse_variation("noise.seed=uniform:0:1000000"))
     out_metrics: dict[str, list[dict[str, Any] | None]] = {}

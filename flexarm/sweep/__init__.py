@@ -20,17 +20,9 @@ from flexarm.sweep.cluster import ClusterError, open_cluster
 from flexarm.sweep.report import write_report
 from flexarm.sweep.results import SweepResults, load_results
 from flexarm.sweep.runner import SweepSummary, run_sweep, timeseries_path
-from flexarm.sweep.spec import (
-    DISTRIBUTIONS,
-    Distribution,
-    Grid,
-    Run,
-    SweepSpec,
-    check_path,
-    numeric_parameters,
-    parse_variation,
-)
+from flexarm.sweep.spec import Run, SweepSpec, check_path, numeric_parameters
 from flexarm.sweep.store import ResultStore, RunRecord
+from flexarm.sweep.variation import DISTRIBUTIONS, Distribution, Grid, parse_variation
 
 __all__ = [
     "DISTRIBUTIONS",

@@ -1,4 +1,4 @@
-"""Running a tune: an Optuna study in ``DIR/study.sqlite``, trials evaluated on Dask.
+"""Running a tune: trials of its study (:mod:`flexarm.tuning.study`) evaluated on Dask.
 
 Each trial is asked from the study (ask-and-tell), run on every scenario as Dask tasks of
 the sweeps' worker code (:func:`flexarm.sweep.worker.execute_run`), and told its value
@@ -18,38 +18,37 @@ a time may write it (``DIR/.lock``, as for sweeps).
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from flexarm.errors import ClusterError, ExportError, ScenarioError, Terminated
+from flexarm.errors import ClusterError, ScenarioError, Terminated
 from flexarm.scenario import Scenario
 from flexarm.sweep.cluster import Connection, check_main_guard, open_cluster
 from flexarm.sweep.runner import folder_lock, lost_outcome
 from flexarm.sweep.worker import execute_run, payload
 from flexarm.tuning.report import trial_status, write_outputs
 from flexarm.tuning.spec import TuneSpec
+from flexarm.tuning.study import (
+    best_value,
+    distributions,
+    evaluate_trial,
+    finished_trials,
+    interrupt,
+    open_study,
+    optuna_module,
+    recover,
+    starting_point,
+)
 
-STUDY_FILE = "study.sqlite"
-STUDY_NAME = "flexarm-tune"
 _KEY_PREFIX = "flexarm-tune-"
 _POLL_S = 0.02  # how often the client looks for finished runs [s]
-
-
-def _optuna() -> Any:
-    try:
-        import optuna
-    except ImportError as exc:  # a core dependency; only a broken install lacks it
-        raise ScenarioError(f"flexarm tune needs Optuna: pip install optuna ({exc})") from exc
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    return optuna
 
 
 @dataclass(frozen=True)
@@ -107,186 +106,6 @@ def default_in_flight(threads: int, scenarios: int) -> int:
     return math.ceil(max(threads, 1) / max(scenarios, 1)) + 1
 
 
-def _sampler(optuna: Any, spec: TuneSpec, offset: int) -> Any:
-    """The sampler, seeded with the seed plus the trials already in the study.
-
-    A resumed study then does not repeat its first random points.
-    """
-    seed = spec.seed + offset
-    if spec.sampler == "random":
-        return optuna.samplers.RandomSampler(seed=seed)
-    return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True)
-
-
-def open_study(folder: Path, spec: TuneSpec, create: bool = True) -> Any:
-    """The study of ``folder`` (created for ``spec`` if new; refused if it is another tune).
-
-    Raises:
-        ExportError: the folder holds another tune, or the store cannot be opened.
-    """
-    optuna = _optuna()
-    path = Path(folder) / STUDY_FILE
-    if not create and not path.is_file():
-        raise ExportError(f"{folder}: no tune ({STUDY_FILE}) in this folder")
-    try:
-        Path(folder).mkdir(parents=True, exist_ok=True)
-        storage = optuna.storages.RDBStorage(f"sqlite:///{path.resolve()}")
-        existing = [s.study_name for s in storage.get_all_studies()]
-        offset = 0
-        if STUDY_NAME in existing:
-            offset = len(storage.get_all_trials(storage.get_study_id_from_name(STUDY_NAME)))
-        study = optuna.create_study(storage=storage, study_name=STUDY_NAME,
-                                    direction="minimize", load_if_exists=True,
-                                    sampler=_sampler(optuna, spec, offset))
-    except Exception as exc:  # sqlalchemy / sqlite errors of a broken file
-        raise ExportError(f"cannot open {path}: {type(exc).__name__}: {exc}") from exc
-    definition = json.loads(json.dumps(spec.definition(), sort_keys=True))
-    stored = study.user_attrs.get("definition")
-    if stored is None:
-        study.set_user_attr("definition", definition)
-    elif stored != definition:
-        differs = sorted(k for k in set(stored) | set(definition)
-                         if stored.get(k) != definition.get(k))
-        details = "; ".join(
-            f"{k}: {_short(stored.get(k))} there, {_short(definition.get(k))} now"
-            if k != "scenarios" else "the scenarios (names or content)" for k in differs)
-        raise ExportError(f"{folder} holds another tune (differs in {details}); choose "
-                          "another --out, or delete the folder to start over")
-    return study
-
-
-def _short(value: Any) -> str:
-    text = json.dumps(value, sort_keys=True)
-    return text if len(text) <= 120 else text[:117] + "..."
-
-
-def _distributions(optuna: Any, spec: TuneSpec) -> dict[str, Any]:
-    return {p.path: optuna.distributions.FloatDistribution(p.low, p.high, log=p.log)
-            for p in spec.params}
-
-
-def finished_trials(study: Any) -> list[Any]:
-    """The study's finished trials (complete or infeasible), by number."""
-    return [t for t in study.get_trials(deepcopy=False)
-            if trial_status(t) in ("complete", "infeasible")]
-
-
-def _interrupt(study: Any, numbers: list[int], params: Mapping[int, Mapping[str, float]]) -> None:
-    """Mark trials interrupted (failed, not finished) and queue their parameters again."""
-    optuna = _optuna()
-    storage = study._storage  # the study's RDBStorage (Optuna has no public accessor)
-    study_id = storage.get_study_id_from_name(STUDY_NAME)
-    for number in numbers:
-        trial_id = storage.get_trial_id_from_study_id_trial_number(study_id, number)
-        storage.set_trial_user_attr(trial_id, "interrupted", True)
-        storage.set_trial_state_values(trial_id, optuna.trial.TrialState.FAIL)
-        if params.get(number):
-            study.enqueue_trial(dict(params[number]), user_attrs={"rerun_of": number})
-
-
-def _recover(study: Any) -> int:
-    """Trials left ``RUNNING`` by a killed tune: interrupted, requeued; returns how many."""
-    optuna = _optuna()
-    stale = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
-    _interrupt(study, [t.number for t in stale], {t.number: t.params for t in stale})
-    return len(stale)
-
-
-def starting_point(spec: TuneSpec) -> dict[str, dict[str, Any]]:
-    """The first trial: per path its value and origin (docs/tuning.md).
-
-    A path the scaling rule covers (:func:`flexarm.tuning.scaling.scaled_gains` of the
-    first scenario, the nominal plant) starts from the rule (the geometric mean of a
-    per-joint value); any other path from the first scenario's own value, else the
-    declared default, else the middle of the range (geometric for a log range); each
-    moved into its range.
-    """
-    from flexarm.tuning.scaling import scaled_gains
-
-    base = spec.bases[0]
-    try:
-        rule = scaled_gains(base)
-    except ScenarioError:
-        rule = {}
-    out: dict[str, dict[str, Any]] = {}
-    for p in spec.params:
-        origin = "scaling rule"
-        value: Any = rule.get(p.path)
-        if value is None:
-            value, origin = _current(base, p.path), "scenario"
-        if value is None:
-            value = math.sqrt(p.low * p.high) if p.log else (p.low + p.high) / 2
-            origin = "range middle"
-        if isinstance(value, tuple | list):
-            value = math.exp(sum(math.log(v) for v in value) / len(value)) \
-                if all(v > 0 for v in value) else sum(value) / len(value)
-        clipped = p.clip(float(value))
-        if clipped != float(value):
-            origin += f" ({float(value):.6g}, moved into the range)"
-        out[p.path] = {"value": clipped, "origin": origin}
-    return out
-
-
-def _current(scenario: Scenario, path: str) -> Any:
-    """The value of a path in the scenario, else its declared default, else None."""
-    from flexarm.parameters import flat_parameters
-    from flexarm.schema import component_class
-
-    node: Any = scenario.data
-    for name in path.split("."):
-        node = node.get(name) if isinstance(node, Mapping) else None
-    if node is not None:
-        return node
-    section, _, rest = path.partition(".")
-    if section in ("joints", "controller", "reference"):
-        cls = component_class(section, scenario.section(section))
-        p = flat_parameters(cls).get(rest)
-        return None if p is None else p.default
-    return None
-
-
-def evaluate_trial(spec: TuneSpec, outcomes: list[dict[str, Any]]) -> dict[str, Any]:
-    """A trial's value, or why it is infeasible, from its runs' outcomes (one per scenario).
-
-    Returns:
-        ``{"value": float | None, "reason": str | None, "scenarios": {name: {"value",
-        "metrics", "error"}}}``.
-    """
-    per: dict[str, Any] = {}
-    reasons: list[str] = []
-    values: list[float] = []
-    for base, outcome in zip(spec.bases, outcomes, strict=True):
-        name = base.name
-        metrics = json.loads(outcome["metrics"]) if outcome.get("metrics") else None
-        entry: dict[str, Any] = {"value": None, "metrics": metrics, "error": outcome.get("error")}
-        if outcome.get("status") == "skipped":
-            entry["error"] = "not run: another scenario's run failed"
-        elif outcome.get("status") != "done" or metrics is None:
-            reasons.append(f"{name}: {outcome.get('error') or 'the run failed'}")
-        else:
-            value = spec.objective.value(metrics)
-            torque = metrics.get("max_abs_torque_Nm")
-            if isinstance(value, str):
-                reasons.append(f"{name}: {value}")
-            else:
-                entry["value"] = value
-                values.append(value)
-            if spec.torque_limit is not None and isinstance(torque, int | float) \
-                    and torque > spec.torque_limit:
-                reasons.append(f"{name}: peak torque {torque:.4g} N·m > --torque-limit "
-                               f"{spec.torque_limit:g} N·m")
-            coverage = metrics.get("path_coverage")
-            if spec.min_coverage is not None and isinstance(coverage, int | float) \
-                    and coverage < spec.min_coverage:
-                reasons.append(f"{name}: path coverage {coverage:.4g} < --min-coverage "
-                               f"{spec.min_coverage:g}")
-        per[name] = entry
-    total: float | None = None
-    if not reasons:
-        total = max(values) if spec.aggregate == "worst" else sum(values) / len(values)
-    return {"value": total, "reason": "; ".join(reasons) or None, "scenarios": per}
-
-
 def run_tune(
     spec: TuneSpec,
     out: Path,
@@ -326,7 +145,7 @@ def run_tune(
     ran, execution, description = 0, 0.0, ""
     with folder_lock(out, "tune"):
         study = open_study(out, spec)
-        recovered = _recover(study)
+        recovered = recover(study)
         if "start" not in study.user_attrs:
             start = starting_point(spec)
             study.set_user_attr("start", start)
@@ -405,12 +224,12 @@ def _execute(study: Any, spec: TuneSpec, connection: Connection, trials: int,
     from distributed import as_completed
     from tqdm import tqdm
 
-    optuna = _optuna()
+    optuna = optuna_module()
     client = connection.client
-    distributions = _distributions(optuna, spec)
+    space = distributions(optuna, spec)
     target = in_flight or default_in_flight(connection.threads, len(spec.bases))
     finished = len(finished_trials(study))
-    best = _best_value(study)
+    best = best_value(study)
     infeasible = sum(trial_status(t) == "infeasible" for t in finished_trials(study))
     pending: dict[Any, tuple[_Open, int]] = {}
     open_trials: dict[int, _Open] = {}
@@ -436,7 +255,7 @@ def _execute(study: Any, spec: TuneSpec, connection: Connection, trials: int,
             if received:  # Ctrl-C or SIGTERM arrived: stop here, between two tells
                 raise Terminated if signal.SIGTERM in received else KeyboardInterrupt
             while len(open_trials) < target and finished + len(open_trials) < trials:
-                trial = study.ask(distributions)
+                trial = study.ask(space)
                 item = _Open(trial, spec.runs(trial.params, tag=f"-{trial.number}"))
                 open_trials[trial.number] = item
                 submit(item, str(trial.number))
@@ -486,7 +305,7 @@ def _execute(study: Any, spec: TuneSpec, connection: Connection, trials: int,
                 bar.update(1)
         return ran
     except BaseException:
-        _interrupt(study, list(open_trials), {n: o.trial.params for n, o in open_trials.items()})
+        interrupt(study, list(open_trials), {n: o.trial.params for n, o in open_trials.items()})
         raise
     finally:
         stack.close()
@@ -528,8 +347,3 @@ def _skip_rest(client: Any, pending: dict[Any, tuple[_Open, int]], item: _Open) 
     if rest:
         with contextlib.suppress(Exception):
             client.cancel(rest)
-
-
-def _best_value(study: Any) -> float | None:
-    values = [t.value for t in study.get_trials(deepcopy=False) if trial_status(t) == "complete"]
-    return min(values) if values else None

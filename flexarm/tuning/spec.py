@@ -30,17 +30,8 @@ from typing import Any, Literal
 from flexarm.errors import ScenarioError
 from flexarm.metrics import Metrics
 from flexarm.scenario import Scenario
-from flexarm.sweep.spec import (
-    Run,
-    check_path,
-    parse_number,
-    plain_data,
-    rounded,
-    run_id,
-    set_value,
-    source_label,
-    split_option,
-)
+from flexarm.sweep.spec import Run, check_path, plain_data, run_id, set_value, source_label
+from flexarm.sweep.variation import parse_number, rounded, split_option
 
 Aggregate = Literal["worst", "mean"]
 AGGREGATES: tuple[Aggregate, ...] = ("worst", "mean")

@@ -23,8 +23,9 @@ from flexarm.cli import main  # noqa: E402
 from flexarm.errors import ExportError, ScenarioError  # noqa: E402
 from flexarm.scenario import load_scenario  # noqa: E402
 from flexarm.tuning import tune  # noqa: E402
-from flexarm.tuning.runner import evaluate_trial, finished_trials, trial_status  # noqa: E402
+from flexarm.tuning.report import trial_status  # noqa: E402
 from flexarm.tuning.spec import make_spec, parse_objective  # noqa: E402
+from flexarm.tuning.study import evaluate_trial, finished_trials  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 CLI = "import sys; from flexarm.cli import main; sys.exit(main(sys.argv[1:]))"
