@@ -51,7 +51,7 @@ def _best(f: Any, number: int, repeat: int = 7) -> float:
 def floors() -> dict[str, float]:
     """Pinocchio's pass and the fuzzy kernel per row, with nothing around them."""
     arm = load_arm()
-    model, frame_id = arm.model, arm._frame
+    model, frame_id = arm.model, arm.frame_id
     result = simulate(nominal_plant(), FuzzyAdaptiveController(), square(), duration=20.0)
     rows = 64  # a TermsPass block: one Data per row, reused call after call
     datas = [model.createData() for _ in range(rows)]

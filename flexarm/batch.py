@@ -68,7 +68,7 @@ def simulate_many(
 
     def reachable(arm: Arm, trajectory: Trajectory, seed: np.ndarray,
                   singularity_margin: float) -> None:
-        # one check per arm, trajectory and start branch of the batch (~15 ms each)
+        # one check per arm, trajectory and start branch of the batch, not per run
         for a, t, s, q in checked:
             if (a is arm and same_trajectory(t, trajectory) and s == singularity_margin
                     and np.array_equal(q, seed)):

@@ -69,7 +69,7 @@ __all__ = [
 
 COMPONENTS = 48
 """Sines per noise channel K: enough for a near-Gaussian amplitude and a flat spectrum,
-few enough that the noise of a two-joint arm (8 channels) costs ~5 µs per evaluation."""
+few enough that the noise stays a small part of an evaluation (docs/performance.md)."""
 
 
 def _seed(value: float) -> int:

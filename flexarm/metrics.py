@@ -245,8 +245,8 @@ def _nearest(points: np.ndarray, p: np.ndarray) -> np.ndarray:
     """min_j ‖p_j − point_i‖ [m] for each of ``points`` (K, m) over the samples p (N, m).
 
     By a k-d tree of the samples (scipy's ``cKDTree``, exact nearest neighbours): memory
-    linear in N (the (K, N) distance matrix of a long run is GBs) and a fraction of a
-    millisecond for a 20 s run, against ~4 ms for K norms over all samples. Its distances
+    linear in N (the (K, N) distance matrix of a long run is GBs) and cheaper than K norms
+    over all samples (docs/performance.md). Its distances
     are the same bits as ``np.min(np.linalg.norm(p - point, axis=1))`` point by point (the
     same squares summed in the same order, then √; held by a test), whatever the tree's
     shape. The tree splits at the sliding midpoint without shrinking its boxes to the data

@@ -179,7 +179,7 @@ def prepare(run: Run, reachable: Callable[..., object] = check_reachable,
             f"({', '.join(plant.arm.task.names)})")
     q_start = _initial(run.q0, n, "q0")
     if trajectory is not None:
-        # ~15 ms: fail before integrating; along the branch the run starts on
+        # fail before integrating; along the branch the run starts on
         p0 = trajectory(0.0)[0]
         seed = q_start if q_start is not None else default_seed(plant.arm, p0, settings.elbow)
         reachable(plant.arm, trajectory, seed=seed,

@@ -160,7 +160,7 @@ class TermsPass:
         frame = _LOCAL_WORLD_ALIGNED
         full = count == len(self._pins)
         # Pinocchio reads row i from views made once into two buffers, filled here by one
-        # copy each: iterating over q itself makes two views per row (~0.1 µs of ~1.7)
+        # copy each: iterating over q itself makes two views per row
         self._q[:count], self._dq[:count] = q, dq
         pins = self._pins if full else self._pins[:count]
         q_rows = self._q_rows if full else self._q_rows[:count]

@@ -89,8 +89,8 @@ def at_least_one(text: str) -> int:
 def _scheduler_address(text: str) -> str:
     """A Dask scheduler address, checked before a folder is made or a client started.
 
-    (A malformed one used to fail inside ``distributed.Client``, whose finaliser then
-    waited 40 s and printed a traceback.)
+    (``distributed.Client`` refuses a malformed one only after its finaliser has waited
+    and printed a traceback.)
     """
     try:
         from distributed.comm import registry

@@ -67,9 +67,8 @@ class PDController(JointSpaceController):
     """
 
     name: ClassVar[str] = "pd"
-    #: The motor damping K_d / J_m = 1000 1/s makes the loop stiff: RK45 needs ~110 000
-    #: evaluations for the note's run, LSODA ~10x fewer at the same 0.1 mm path accuracy
-    #: (docs/simulation.md).
+    #: The motor damping K_d / J_m = 1000 1/s makes the loop stiff: LSODA needs far fewer
+    #: evaluations than RK45 at the same path accuracy (docs/simulation.md).
     integration_method: ClassVar[str] = "LSODA"
     reads_dynamics: ClassVar[bool] = False  # motor-side: q_m, q̇_m and q_d (its own IK)
     kp: float | tuple[float, ...] = parameter(

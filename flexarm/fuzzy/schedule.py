@@ -203,7 +203,7 @@ class FuzzyGainSchedule:
         """The same systems with other gains (None: unchanged); ``self`` if they are equal.
 
         Equal gains return this schedule itself: it is immutable, and building one compiles
-        its engine's tables (~4 ms, paid by every controller of a sweep otherwise).
+        its engine's tables (paid by every controller of a sweep otherwise).
         """
         input_gains = input_gains or self.input_gains
         output_gains = output_gains or self.output_gains

@@ -1,9 +1,9 @@
 """The tracking figure drawn by a second process, which gets ready while the run integrates.
 
 ``flexarm simulate`` ends with ``tracking.png``. Drawn in the command's own process, after
-the run, the figure cost matplotlib's import (~0.3 s) and a first drawing that loads the
-fonts and builds the mathtext parser (~0.3 s, against ~0.14 s for the same figure drawn
-a second time): a third of the command's ~2 s (docs/performance.md). The run needs no
+the run, the figure cost matplotlib's import and a first drawing that loads the fonts
+and builds the mathtext parser, about a third of the command (docs/performance.md, "The
+command line's second core"). The run needs no
 matplotlib, so where a second core is free :class:`FigureProcess` starts a Python process when
 the command starts. That process imports matplotlib and draws a throw-away tracking
 figure with the same texts while the run integrates, then waits for the run on its
@@ -25,7 +25,7 @@ no answer in time), the figure is drawn here.
 The second process ignores Ctrl-C; the command stops it on every way out
 (:meth:`FigureProcess.close`, before its staging folder is removed or committed). A
 command killed with SIGKILL cannot: the second process then exits when its standard input
-closes, which it reads once its warm-up is done (~0.8 s after it starts), or, if the run
+closes, which it reads once its warm-up is done, or, if the run
 had been sent, once the figure is written into the dead command's staging folder.
 """
 
@@ -80,9 +80,8 @@ def _pays() -> bool:
     """Whether a second process would pay.
 
     It does where matplotlib's Agg backend is not imported here and two cores are free,
-    one for this process and one for the second (measured: with both cores of the
-    2-core machine busy, the second process's ~0.8 s of imports and warm-up slowed the
-    command down instead).
+    one for this process and one for the second (with both cores of a 2-core machine busy,
+    the second process's imports and warm-up slow the command down instead).
     """
     if "matplotlib.backends.backend_agg" in sys.modules:
         return False
@@ -186,9 +185,9 @@ class FigureProcess:
             return
         result, path, title = self._request
         try:
-            # communicate, not wait: wait(timeout) polls at intervals that grow to 50 ms,
-            # which the command spent idle after the figure was written (the wait 0.206
-            # -> 0.187 s, measured); communicate returns when the answer's end arrives
+            # communicate, not wait: wait(timeout) polls at growing intervals, which the
+            # command spends idle after the figure is written; communicate returns when
+            # the answer's end arrives
             raw = self._process.communicate(timeout=60.0 + 1e-4 * result.t.size)[0]
         except subprocess.TimeoutExpired:
             raw = b""
@@ -255,7 +254,7 @@ def _serve() -> NoReturn:
     """The second process: warm up, read (result, path, title), write the figure.
 
     Its last line on standard output is ``done`` or ``error`` and the figure's
-    :class:`ExportError`; then it exits at once (the interpreter's teardown, ~0.1 s with
+    :class:`ExportError`; then it exits at once (the interpreter's teardown, with
     matplotlib and Pinocchio loaded, would only keep the command waiting).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the command stops this process

@@ -116,7 +116,7 @@ def plot_tracking(result: SimulationResult, path: Path, title: str) -> None:
 #: gave the note's runs left 0.55, gaps 0.58, bottom 0.48 and top 0.51 in; these leave
 #: room for tick labels two characters wider (torques of thousands of N·m). Fixed,
 #: because constrained layout measures every text of the figure twice before drawing
-#: it: 0.2 s of the 2.3 s that ``flexarm simulate`` took (docs/performance.md); a test
+#: it, a share of ``flexarm simulate`` worth saving (docs/performance.md); a test
 #: holds the panels near where constrained layout puts them, nothing clipped or crossing.
 TRACKING_MARGINS_IN = MappingProxyType(
     {"left": 0.72, "right": 0.12, "bottom": 0.5, "top": 0.58, "gap": 0.9})

@@ -7,8 +7,8 @@ drawn from the kinematic chain.
 
 How the file stays self-contained: meshcat's ``static_html()`` normally asks meshcat's
 ZMQ server for the scene, and meshcat 0.3.2's server binds its HTTP file server on *all*
-network interfaces (``tornado`` ``listen(port)`` without an address; measured with
-``ss -ltnp``: ``0.0.0.0:7000`` and ``[::]:7000``). flexarm starts no server: the
+network interfaces (``tornado`` ``listen(port)`` without an address: ``0.0.0.0:7000``
+and ``[::]:7000``). flexarm starts no server: the
 :class:`meshcat.Visualizer` is given an in-memory window (:class:`_OfflineWindow`) that
 records each command, msgpack-encoded as meshcat's client would send it to the server
 (floats in single precision), and whose

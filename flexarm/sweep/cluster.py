@@ -45,11 +45,9 @@ from flexarm.errors import ClusterError, missing_dependency
 NO_DASHBOARD = {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
 #: Dask configuration of a local cluster's workers. The statistical profiler samples every
 #: worker thread each 10 ms and keeps one profile per second for the last 1000 s
-#: (``distributed.admin.low-level-log-length``): measured on a 600-run sweep, each worker's
-#: resident memory grew by ~70 kB per second (275 -> 294 MB over 230 s, not levelling
-#: off until that history is full, at about +70 MB); with the profiler off, by 1.8 MB
-#: over the whole sweep (266 -> 268 MB, flat over its last 100 runs). Nothing of flexarm
-#: reads the profiles (they feed the dashboard, which it does not start).
+#: (``distributed.admin.low-level-log-length``): each worker's resident memory grows
+#: through a sweep until that history is full (docs/performance.md). Nothing of flexarm
+#: reads the profiles (they feed the dashboard, which it does not start), so it is off.
 WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
 #: How long to wait for a scheduler to answer, and for its first worker [s].
 CONNECT_TIMEOUT_S = 20.0
@@ -102,8 +100,8 @@ def _environment_restored() -> Iterator[None]:
 
     distributed's nannies apply their ``pre-spawn-environ`` (OMP_NUM_THREADS,
     MKL_NUM_THREADS and OPENBLAS_NUM_THREADS = 1, MALLOC_TRIM_THRESHOLD_, a
-    PYTHONHASHSEED) to the client's ``os.environ`` and leave it there (measured with
-    distributed 2026.11), so every process the caller starts afterwards would inherit
+    PYTHONHASHSEED) to the client's ``os.environ`` and leave it there (distributed
+    2026.11), so every process the caller starts afterwards would inherit
     single-threaded BLAS. The workers get them either way.
     """
     saved = dict(os.environ)
