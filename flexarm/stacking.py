@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from flexarm.controllers.base import Controller, InstantController
+from flexarm.parameters import parameters
 
 
 def stack_fields(components: Sequence[Any]) -> Any:
@@ -29,13 +30,31 @@ def stack_fields(components: Sequence[Any]) -> Any:
     """
     first = components[0]
     out = copy.copy(first)
-    for f in dataclasses.fields(first):
-        if _numeric(getattr(first, f.name)):
-            values = [np.asarray(getattr(c, f.name), dtype=float) for c in components]
-            value = np.array(np.broadcast_arrays(*values) if len({v.shape for v in values}) > 1
-                             else values)
-            object.__setattr__(out, f.name, value[:, None] if value.ndim == 1 else value)
+    for name in stacked_fields(first):
+        values = [np.asarray(getattr(c, name), dtype=float) for c in components]
+        value = np.array(np.broadcast_arrays(*values) if len({v.shape for v in values}) > 1
+                         else values)
+        object.__setattr__(out, name, value[:, None] if value.ndim == 1 else value)
     return out
+
+
+def stacked_fields(component: Any) -> tuple[str, ...]:
+    """The fields of a dataclass that :func:`stack_fields` stacks.
+
+    A declared parameter of kind ``"number"`` or ``"numbers"`` (:mod:`flexarm.parameters`:
+    a quantity with a unit, whatever Python type it was given as), and an undeclared
+    field holding floats (a float, a float array, a tuple of floats: what a component
+    derives from its parameters). Never a flag, a string, a count or an index.
+    """
+    declared = parameters(type(component))
+    out = []
+    for f in dataclasses.fields(component):
+        value = getattr(component, f.name)
+        p = declared.get(f.name)
+        if (_numeric(value) and p.kind in ("number", "numbers") if p is not None
+                else _floats(value)):
+            out.append(f.name)
+    return tuple(out)
 
 
 def law_groups(controllers: Sequence[Controller]) -> list[tuple[Controller, slice | np.ndarray]]:
@@ -48,16 +67,17 @@ def law_groups(controllers: Sequence[Controller]) -> list[tuple[Controller, slic
     call only with rows of the same object, which it evaluates row by row. A group of one
     object (one row, or rows of the very same controller) is that controller, unstacked.
     """
-    groups: list[list[int]] = []
+    groups: list[tuple[list[int], dict[str, tuple[int, ...]]]] = []  # rows, stacked shapes
     for i, c in enumerate(controllers):
-        for rows in groups:
-            if _same_kind(controllers[rows[0]], c):
+        for rows, shapes in groups:
+            if _same_kind(controllers[rows[0]], c, shapes):
                 rows.append(i)
                 break
         else:
-            groups.append([i])
+            names: tuple[str, ...] = stacked_fields(c) if dataclasses.is_dataclass(c) else ()
+            groups.append(([i], {name: np.shape(getattr(c, name)) for name in names}))
     out: list[tuple[Controller, slice | np.ndarray]] = []
-    for rows in groups:
+    for rows, _ in groups:
         first = controllers[rows[0]]
         if len(rows) == 1:
             out.append((first, slice(rows[0], rows[0] + 1)))
@@ -68,19 +88,28 @@ def law_groups(controllers: Sequence[Controller]) -> list[tuple[Controller, slic
     return out
 
 
-def _same_kind(a: Controller, b: Controller) -> bool:
-    """Whether two controllers can share one stacked call of their law (:func:`law_groups`)."""
+def _same_kind(a: Controller, b: Controller, shapes: dict[str, tuple[int, ...]]) -> bool:
+    """Whether ``b`` can join the group of ``a`` in one stacked call (:func:`law_groups`).
+
+    Its other fields equal ``a``'s, and each stacked field broadcasts with the group's
+    ``shapes`` so far (updated when it joins).
+    """
     if a is b:
         return True
     if (type(a) is not type(b) or isinstance(a, InstantController)
             or not dataclasses.is_dataclass(a)):
         return False
+    grown, stacked = dict(shapes), stacked_fields(b)
     for f in dataclasses.fields(a):
         x, y = getattr(a, f.name), getattr(b, f.name)
-        if _numeric(x) and _numeric(y):
-            continue
-        if not (x is y or (f.compare and _equal(x, y))):
+        if f.name in shapes and f.name in stacked:
+            try:
+                grown[f.name] = np.broadcast_shapes(shapes[f.name], np.shape(y))
+            except ValueError:
+                return False
+        elif not (x is y or (f.compare and _equal(x, y))):
             return False
+    shapes.update(grown)
     return True
 
 
@@ -92,17 +121,29 @@ def _equal(x: Any, y: Any) -> bool:
 
 
 def fixed_fields(component: Any) -> tuple[Any, ...]:
-    """The class and the non-numeric fields of a dataclass (those rows cannot stack)."""
+    """The class and the fields of a dataclass that do not stack (rows must agree on them)."""
+    stacked = stacked_fields(component)
     return (type(component),) + tuple(
         (f.name, getattr(component, f.name)) for f in dataclasses.fields(component)
-        if not _numeric(getattr(component, f.name)))
+        if f.name not in stacked)
 
 
 def _numeric(value: Any) -> bool:
-    """A number, an array, or a tuple of numbers (what :func:`stack_fields` stacks)."""
+    """A number, an array of numbers, or a tuple of numbers (not a flag)."""
     if isinstance(value, tuple):
         return bool(value) and all(_number(v) for v in value)
-    return _number(value) or isinstance(value, np.ndarray)
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind in "iuf"
+    return _number(value)
+
+
+def _floats(value: Any) -> bool:
+    """A float, a float array, or a tuple of floats."""
+    if isinstance(value, tuple):
+        return bool(value) and all(isinstance(v, float | np.floating) for v in value)
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind == "f"
+    return isinstance(value, float | np.floating)
 
 
 def _number(value: Any) -> bool:

@@ -536,6 +536,35 @@ def test_rows_of_one_controller_object_are_each_their_own_row(arm):
             np.testing.assert_array_equal(dz[i], law_at(controller, obs, z[i])[1])
 
 
+@dataclass(frozen=True)
+class _Counted(Controller):
+    """A stacked-row law with a count (used as a size) and a weight vector of any length."""
+
+    name: ClassVar[str] = "counted"
+    gain: float = 1.0
+    terms: int = 2
+    weights: tuple[float, ...] = (1.0,)
+
+    def law(self, obs: Observation, z: np.ndarray) -> tuple:
+        rows = len(z)
+        scale = np.ones(self.terms).sum() * self.gain * np.asarray(self.weights).sum()
+        return -scale * obs.dqm, np.zeros((rows, 0)), np.zeros((rows, 0))
+
+
+def test_only_quantities_stack_and_only_shapes_that_broadcast():
+    """A count (an int, used as a size) and an undeclared int never stack: rows with other
+    counts are calls of their own; weights of lengths that do not broadcast are too;
+    declared gains given as ints stack with floats."""
+    from flexarm.stacking import law_groups, stacked_fields
+
+    assert stacked_fields(_Counted()) == ("gain", "weights")
+    assert "kp" in stacked_fields(PDController(kp=3025))  # declared: an int is a quantity
+    laws = [_Counted(gain=1.0), _Counted(gain=2.0), _Counted(terms=3),
+            _Counted(weights=(1.0, 2.0)), _Counted(weights=(1.0, 2.0, 3.0))]
+    groups = sorted(np.atleast_1d(np.arange(5)[rows]).tolist() for _, rows in law_groups(laws))
+    assert groups == [[0, 1, 3], [2], [4]]
+
+
 def test_stacked_fields_are_the_broadcasts():
     """stack_fields (a batch's per-run gains) is np.array of each run's value broadcast
     to the common shape, to the bit: scalars, tuples and (n,) arrays; scalars alone

@@ -169,10 +169,11 @@ class Controller(ABC):
         ``obs`` is stacked (:func:`stack_observations`): row i is one instant, of one run
         (the output samples) or of N runs (a batch's right-hand side), and ``z`` is
         (N, state_size). Row i of every result depends on row i alone. Where the runs of
-        a batch have controllers that differ only in numeric parameters, the closed loop
-        calls :meth:`law` once, on a controller whose numeric fields are stacked per row
-        (:func:`flexarm.stacking.stack_fields`: a scalar becomes (N, 1), k values (N, k)): a
-        law's arithmetic on its parameters broadcasts against the rows.
+        a batch have controllers that differ only in their quantities (declared number
+        parameters, undeclared float fields: :func:`flexarm.stacking.stacked_fields`), the
+        closed loop calls :meth:`law` once, on a controller whose quantities are stacked
+        per row (a scalar becomes (N, 1), k values (N, k)): a law's arithmetic on them
+        broadcasts against the rows.
         """
 
 
