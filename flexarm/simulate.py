@@ -39,6 +39,7 @@ from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
 from flexarm.result import SimulationResult
 from flexarm.settings import SimulationSettings
+from flexarm.stacking import check_stacking
 from flexarm.trajectory import Hold, Trajectory, separated
 
 
@@ -213,6 +214,7 @@ def prepare(run: Run, reachable: Callable[..., object] = check_reachable,
     try:
         z0 = controller.initial_state(obs0)
         check_contract(controller, plant, obs0, z0)
+        check_stacking(controller, obs0, z0)
     except FlexarmError:
         raise
     except Exception as exc:

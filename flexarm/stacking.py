@@ -16,7 +16,13 @@ from typing import Any
 
 import numpy as np
 
-from flexarm.controllers.base import Controller, InstantController
+from flexarm.controllers.base import (
+    Controller,
+    InstantController,
+    Observation,
+    stack_observations,
+)
+from flexarm.errors import ControllerError, FlexarmError
 from flexarm.parameters import parameters
 
 
@@ -111,6 +117,50 @@ def _same_kind(a: Controller, b: Controller, shapes: dict[str, tuple[int, ...]])
             return False
     shapes.update(grown)
     return True
+
+
+def check_stacking(controller: Controller, obs: Observation, z: np.ndarray) -> None:
+    """Hold a law on stacked rows to its contract once, before integration.
+
+    On two rows that differ in their instant (``obs`` and a nudged copy) and in the law's
+    quantities (a copy with each :func:`stacked_fields` value × 1.01), the stacked call
+    (:func:`stack_fields`) gives each row what its own law gives alone, bit for bit: what
+    makes a run in a batch the same run alone (docs/controllers.md, "A law on stacked
+    rows"). An :class:`~flexarm.controllers.base.InstantController` is its own rows and
+    is not checked.
+
+    Raises:
+        ControllerError: naming the law and what differs (or what the stacked call raised).
+    """
+    if isinstance(controller, InstantController) or not dataclasses.is_dataclass(controller):
+        return
+    other = copy.copy(controller)
+    for name in stacked_fields(controller):
+        object.__setattr__(other, name, np.asarray(getattr(controller, name), float) * 1.01)
+    a = obs.arm
+    nudged = Observation(obs.t + 0.1, obs.q + 0.01, obs.dq + 0.01, obs.qm - 0.01,
+                         obs.dqm - 0.01, a, obs.y_ref * 1.001 + 1e-3,
+                         obs.dy_ref * 1.001 + 1e-3, obs.p_d + 1e-3, obs.v_d - 1e-3)
+    zs = np.array([z, np.asarray(z) * 1.01 + 1e-3]).reshape(2, -1)
+    who = f"controller {controller.name!r} ({type(controller).__qualname__})"
+    rule = ("row i of a law's results must depend on row i alone, and its quantities "
+            "broadcast against the rows when stacked (docs/controllers.md, \"A law on "
+            "stacked rows\"); or write it for one instant (InstantController)")
+    try:
+        both = stack_fields([controller, other]).law(stack_observations([obs, nudged]), zs)
+        alone = [law.law(stack_observations([o]), zz[None])
+                 for law, o, zz in ((controller, obs, zs[0]), (other, nudged, zs[1]))]
+    except FlexarmError:
+        raise
+    except Exception as exc:
+        raise ControllerError(f"{who}: its law on two stacked rows raised "
+                              f"{type(exc).__name__}: {exc}; {rule}") from exc
+    for k, what in enumerate(("torque", "state derivative", "logs")):
+        for r in (0, 1):
+            if not np.array_equal(np.asarray(both[k])[r], np.asarray(alone[r][k])[0],
+                                  equal_nan=True):
+                raise ControllerError(f"{who}: on two stacked rows its law's {what} of row "
+                                      f"{r} is not what that row gives alone; {rule}")
 
 
 def _equal(x: Any, y: Any) -> bool:

@@ -565,6 +565,38 @@ def test_only_quantities_stack_and_only_shapes_that_broadcast():
     assert groups == [[0, 1, 3], [2], [4]]
 
 
+@dataclass(frozen=True)
+class _Mixing(Controller):
+    """Task damping on stacked rows, written two wrong ways: ``mix`` couples the rows
+    (the gain of row i scales column i), else the gain is made a float (no broadcast)."""
+
+    name: ClassVar[str] = "mixing"
+    gain: float = 2.0
+    mix: bool = True
+
+    def law(self, obs: Observation, z: np.ndarray) -> tuple:
+        rows = len(z)
+        gain = np.asarray(self.gain)
+        tau = (gain * obs.dqm.T).T if self.mix else -float(self.gain) * obs.dqm
+        return tau, np.zeros((rows, 0)), np.zeros((rows, 0))
+
+
+def test_a_law_whose_rows_are_not_its_own_is_refused_before_integration(arm, path):
+    """A law on stacked rows that couples its rows, or whose gain does not broadcast when
+    stacked, would give a run other numbers in a batch than alone (or fall back to row by
+    row without a word): both are one ControllerError before any integration, alone and
+    in a batch alike. The shipped stacked laws pass the same check in every run."""
+    plant = FlexibleJointArm(arm, LinearJoints(500.0, 1.0))
+    one = SimulationSettings(duration=0.5)
+    for law, what in ((_Mixing(), "torque of row 1 is not what that row gives alone"),
+                      (_Mixing(mix=False), "raised TypeError")):
+        with pytest.raises(ControllerError, match=f"controller 'mixing'.*{what}.*A law on "
+                                                  "stacked rows"):
+            simulate(plant, law, path, one)
+        outcome, = simulate_many([Run(plant, law, path, one)], progress=False)
+        assert isinstance(outcome.error, ControllerError) and what in str(outcome.error)
+
+
 def test_stacked_fields_are_the_broadcasts():
     """stack_fields (a batch's per-run gains) is np.array of each run's value broadcast
     to the common shape, to the bit: scalars, tuples and (n,) arrays; scalars alone

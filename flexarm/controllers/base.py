@@ -27,7 +27,7 @@ import numpy as np
 
 from flexarm.arm import ArmTerms
 from flexarm.errors import ControllerError
-from flexarm.parameters import check_parameters
+from flexarm.parameters import check_parameters, check_sizes
 from flexarm.registry import Registry
 
 if TYPE_CHECKING:
@@ -149,9 +149,14 @@ class Controller(ABC):
     def bind(self, plant: FlexibleJointArm, trajectory: Trajectory | None) -> Controller:
         """Check the controller fits the plant and precompute what it needs.
 
-        Returns the controller to simulate with (``self`` unless something was
-        precomputed). Raises :class:`~flexarm.errors.ControllerError` on a mismatch.
+        Here: every per-joint and per-axis parameter has one value or one per joint (task
+        axis) of the plant (:func:`~flexarm.parameters.check_sizes`). A law that checks or
+        precomputes more overrides this, calls it first, and returns the controller to
+        simulate with (``self``, or a copy with what it precomputed). Raises
+        :class:`~flexarm.errors.ControllerError` on a mismatch.
         """
+        check_sizes(self, plant.n, ControllerError, f"{self.name}.")
+        check_sizes(self, plant.arm.task.dim, ControllerError, f"{self.name}.", per="axis")
         return self
 
     def log_names(self, plant: FlexibleJointArm) -> tuple[str, ...]:

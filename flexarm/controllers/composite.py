@@ -34,8 +34,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from flexarm.controllers.base import CONTROLLERS, Controller, Observation, Outputs
-from flexarm.errors import ControllerError
-from flexarm.parameters import check_sizes, parameter
+from flexarm.parameters import parameter
 
 if TYPE_CHECKING:
     from flexarm.arm import Arm
@@ -79,8 +78,7 @@ class TaskComposite(Controller):
 
     def bind(self, plant: FlexibleJointArm, trajectory: Trajectory | None) -> Controller:
         """Check per-joint and per-axis gain sizes; switch the extensions on where they act."""
-        check_sizes(self, plant.n, ControllerError, f"{self.name}.")
-        check_sizes(self, plant.arm.task.dim, ControllerError, f"{self.name}.", per="axis")
+        super().bind(plant, trajectory)
         arm = plant.arm
         gravity = arm if self.gravity_feedforward and arm.has_gravity else None
         null = self.null_damping > 0 and arm.nq > arm.task.dim

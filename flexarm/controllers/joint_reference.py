@@ -45,7 +45,7 @@ from flexarm.arm import Arm
 from flexarm.controllers.base import Controller, InstantController, Observation
 from flexarm.errors import ControllerError
 from flexarm.ik import solve_ik
-from flexarm.parameters import check_parameters, check_sizes, group, parameter
+from flexarm.parameters import check_parameters, group, parameter
 
 if TYPE_CHECKING:
     from flexarm.plant import FlexibleJointArm
@@ -201,7 +201,7 @@ class JointSpaceController(InstantController):
             ControllerError: the task is larger than the joint space, or a gain has the
                 wrong length.
         """
-        check_sizes(self, plant.n, ControllerError, f"{self.name}.")
+        super().bind(plant, trajectory)
         bound = copy.copy(self)
         object.__setattr__(bound, "_clik", self.joint_reference.bind(plant.arm))
         object.__setattr__(bound, "_gravity", plant.arm if plant.arm.has_gravity else None)

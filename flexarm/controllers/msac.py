@@ -54,8 +54,7 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 
 from flexarm.controllers.base import CONTROLLERS, Controller, InstantController, Observation
-from flexarm.errors import ControllerError
-from flexarm.parameters import check_sizes, parameter
+from flexarm.parameters import parameter
 
 if TYPE_CHECKING:
     from flexarm.plant import FlexibleJointArm
@@ -121,7 +120,7 @@ class MSACController(InstantController):
 
     def bind(self, plant: FlexibleJointArm, trajectory: Trajectory | None) -> Controller:
         """Check K_v's size; size the gains to the arm's task (m axes)."""
-        check_sizes(self, plant.n, ControllerError, "msac.")
+        super().bind(plant, trajectory)
         bound = copy.copy(self)
         object.__setattr__(bound, "_task_dim", plant.arm.task.dim)
         return bound
