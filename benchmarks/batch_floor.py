@@ -80,7 +80,7 @@ def floors() -> dict[str, float]:
     args = schedule._bank.tables.kernel_args  # type: ignore[attr-defined]
 
     def fuzzy() -> None:
-        kernel.run_scaled(e_pos, e_vel, schedule._scaling, *args)  # type: ignore[attr-defined]
+        kernel.run_scaled(e_pos, e_vel, schedule.scaling, *args)  # type: ignore[attr-defined]
 
     return {"pinocchio_us_per_row": _best(pinocchio, 500) / rows * 1e6,
             "pinocchio_kinematics_us_per_row": _best(kinematics, 500) / rows * 1e6,

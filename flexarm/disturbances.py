@@ -54,7 +54,6 @@ from flexarm.parameters import check_parameters, parameter, per_joint
 
 if TYPE_CHECKING:
     from flexarm.arm import Arm
-    pass
 
 __all__ = [
     "COMPONENTS",

@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from flexarm.arm import Arm, ArmTerms
+from flexarm.errors import JointModelError
 from flexarm.joints import JointModel
 from flexarm.parameters import describe
 
@@ -138,7 +139,8 @@ class FlexibleJointArm:
             parameters are broadcast to the arm's joints.
 
     Raises:
-        JointModelError: a per-joint parameter has the wrong length.
+        JointModelError: a per-joint parameter has the wrong length, or the motor-link
+            coupling is not finite (a gear ratio too small for floating point).
     """
 
     def __init__(self, arm: Arm, joints: JointModel) -> None:
@@ -151,8 +153,14 @@ class FlexibleJointArm:
         #: (S, S J_m⁻¹, S J_m⁻¹ Sᵀ), constant, or None without coupling
         self.coupling_terms: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         if self._coupling is not None:
-            s_over_jm = self._coupling / self.motor_inertia
-            self.coupling_terms = (self._coupling, s_over_jm, s_over_jm @ self._coupling.T)
+            with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+                s_over_jm = self._coupling / self.motor_inertia
+                terms = (self._coupling, s_over_jm, s_over_jm @ self._coupling.T)
+            if not all(np.all(np.isfinite(t)) for t in terms):
+                raise JointModelError(
+                    f"the motor-link coupling S = J_m / r (J_m = {self.motor_inertia.tolist()} "
+                    f"kg·m²) is not finite in floating point: the gear ratio is too small")
+            self.coupling_terms = terms
 
     def __repr__(self) -> str:
         """The arm in short and the joint model with its parameters."""

@@ -27,12 +27,13 @@ from flexarm.parameters import parameters
 
 
 def stack_fields(components: Sequence[Any]) -> Any:
-    """One dataclass whose numeric fields are stacked per run: (N, 1) or (N, k).
+    """One dataclass whose quantities (:func:`stacked_fields`) are stacked per run, (N, k).
 
     The joint models, reference models and controllers of a loop's rows (equal in their
-    other fields, :func:`batch_key`, :func:`law_groups`); their element-wise methods then
-    evaluate all rows at once. A field given as a scalar in some rows and as k values in
-    others is broadcast to k values.
+    other fields: :func:`flexarm.loop.batch_key`, :func:`law_groups`); their element-wise
+    methods then evaluate all rows at once. A field given as a scalar in some rows and as
+    k values in others is broadcast to k values (the joint models', element-wise; the
+    controllers of one call have the same shapes, :func:`law_groups`).
     """
     first = components[0]
     out = copy.copy(first)
@@ -45,20 +46,21 @@ def stack_fields(components: Sequence[Any]) -> Any:
 
 
 def stacked_fields(component: Any) -> tuple[str, ...]:
-    """The fields of a dataclass that :func:`stack_fields` stacks.
+    """The fields of a dataclass that :func:`stack_fields` stacks: its quantities.
 
-    A declared parameter of kind ``"number"`` or ``"numbers"`` (:mod:`flexarm.parameters`:
-    a quantity with a unit, whatever Python type it was given as), and an undeclared
-    field holding floats (a float, a float array, a tuple of floats: what a component
-    derives from its parameters). Never a flag, a string, a count or an index.
+    A declared parameter of kind ``"number"`` or ``"numbers"`` whose default is a float
+    (:mod:`flexarm.parameters`: a quantity with a unit, whatever type it is given as),
+    and an undeclared field that holds floats (a float, a float array, a tuple of floats:
+    what a component derives from its parameters). Never a flag, a string, a parameter
+    whose default is an int (a count, an order), an int field, a table or an object.
     """
     declared = parameters(type(component))
     out = []
     for f in dataclasses.fields(component):
-        value = getattr(component, f.name)
-        p = declared.get(f.name)
-        if (_numeric(value) and p.kind in ("number", "numbers") if p is not None
-                else _floats(value)):
+        value, p = getattr(component, f.name), declared.get(f.name)
+        quantity = (_floats(value) if p is None else
+                    p.kind in ("number", "numbers") and _floats(p.default) and _numeric(value))
+        if quantity:
             out.append(f.name)
     return tuple(out)
 
@@ -66,24 +68,24 @@ def stacked_fields(component: Any) -> tuple[str, ...]:
 def law_groups(controllers: Sequence[Controller]) -> list[tuple[Controller, slice | np.ndarray]]:
     """The rows' controllers as (controller, its rows) with one :meth:`Controller.law` each.
 
-    Rows whose controllers are of one class and equal but for their numeric fields (their
-    other fields equal, or the same object where they do not take part in equality, as a
-    bound arm) share one call, on their controllers' :func:`stack_fields`. An
+    Rows whose controllers are of one class and the same but for the values of their
+    float quantities (:func:`stacked_fields`, of the same shapes) share one call, on their
+    controllers' :func:`stack_fields`; every other field and attribute must be equal, or
+    the same object where it does not take part in equality (a bound arm). An
     :class:`~flexarm.controllers.base.InstantController` is never stacked: it shares a
     call only with rows of the same object, which it evaluates row by row. A group of one
     object (one row, or rows of the very same controller) is that controller, unstacked.
     """
-    groups: list[tuple[list[int], dict[str, tuple[int, ...]]]] = []  # rows, stacked shapes
+    groups: list[list[int]] = []
     for i, c in enumerate(controllers):
-        for rows, shapes in groups:
-            if _same_kind(controllers[rows[0]], c, shapes):
+        for rows in groups:
+            if _same_kind(controllers[rows[0]], c):
                 rows.append(i)
                 break
         else:
-            names: tuple[str, ...] = stacked_fields(c) if dataclasses.is_dataclass(c) else ()
-            groups.append(([i], {name: np.shape(getattr(c, name)) for name in names}))
+            groups.append([i])
     out: list[tuple[Controller, slice | np.ndarray]] = []
-    for rows, _ in groups:
+    for rows in groups:
         first = controllers[rows[0]]
         if len(rows) == 1:
             out.append((first, slice(rows[0], rows[0] + 1)))
@@ -94,28 +96,30 @@ def law_groups(controllers: Sequence[Controller]) -> list[tuple[Controller, slic
     return out
 
 
-def _same_kind(a: Controller, b: Controller, shapes: dict[str, tuple[int, ...]]) -> bool:
-    """Whether ``b`` can join the group of ``a`` in one stacked call (:func:`law_groups`).
+def _same_kind(a: Controller, b: Controller) -> bool:
+    """Whether two controllers can share one stacked call of their law (:func:`law_groups`).
 
-    Its other fields equal ``a``'s, and each stacked field broadcasts with the group's
-    ``shapes`` so far (updated when it joins).
+    Their float quantities have the same shapes (a scalar and k values are evaluated
+    apart: a law may reduce over them), and every other attribute is equal: the other
+    fields (by identity where they do not take part in equality) and what ``bind`` set
+    outside the fields.
     """
     if a is b:
         return True
     if (type(a) is not type(b) or isinstance(a, InstantController)
             or not dataclasses.is_dataclass(a)):
         return False
-    grown, stacked = dict(shapes), stacked_fields(b)
-    for f in dataclasses.fields(a):
-        x, y = getattr(a, f.name), getattr(b, f.name)
-        if f.name in shapes and f.name in stacked:
-            try:
-                grown[f.name] = np.broadcast_shapes(shapes[f.name], np.shape(y))
-            except ValueError:
+    stacked = set(stacked_fields(a))
+    if stacked != set(stacked_fields(b)):
+        return False
+    fields = {f.name: f for f in dataclasses.fields(a)}
+    for name in set(vars(a)) | set(vars(b)):
+        x, y = getattr(a, name, None), getattr(b, name, None)
+        if name in stacked:
+            if np.shape(x) != np.shape(y):
                 return False
-        elif not (x is y or (f.compare and _equal(x, y))):
+        elif not (x is y or ((name not in fields or fields[name].compare) and _equal(x, y))):
             return False
-    shapes.update(grown)
     return True
 
 
@@ -164,10 +168,13 @@ def check_stacking(controller: Controller, obs: Observation, z: np.ndarray) -> N
 
 
 def _equal(x: Any, y: Any) -> bool:
-    """Equality of two field values, arrays entry by entry."""
+    """Equality of two field values, arrays entry by entry; False where it cannot tell."""
     if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
         return bool(np.array_equal(x, y))
-    return bool(x == y)
+    try:
+        return bool(x == y)
+    except (TypeError, ValueError):  # e.g. a table holding arrays: "truth value ambiguous"
+        return False
 
 
 def fixed_fields(component: Any) -> tuple[Any, ...]:
@@ -187,6 +194,11 @@ def _numeric(value: Any) -> bool:
     return _number(value)
 
 
+def _number(value: Any) -> bool:
+    return not isinstance(value, bool | np.bool_) and isinstance(
+        value, int | float | np.floating | np.integer)
+
+
 def _floats(value: Any) -> bool:
     """A float, a float array, or a tuple of floats."""
     if isinstance(value, tuple):
@@ -194,11 +206,6 @@ def _floats(value: Any) -> bool:
     if isinstance(value, np.ndarray):
         return value.dtype.kind == "f"
     return isinstance(value, float | np.floating)
-
-
-def _number(value: Any) -> bool:
-    return not isinstance(value, bool | np.bool_) and isinstance(
-        value, int | float | np.floating | np.integer)
 
 
 def same_trajectory(a: Any, b: Any) -> bool:

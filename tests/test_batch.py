@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from dataclasses import dataclass
 from typing import ClassVar
@@ -34,6 +35,7 @@ from flexarm.drive import alone as scipy_alone
 from flexarm.errors import ControllerError, SimulationError
 from flexarm.fuzzy import OutputGains
 from flexarm.loop import Blocks, ClosedLoop
+from flexarm.parameters import parameter
 from flexarm.plant import _solve_small
 from flexarm.reference import FORMS
 from flexarm.settings import SimulationSettings
@@ -480,9 +482,9 @@ def _observations(arm, count=7):
 
 
 def test_a_batch_calls_each_kind_of_law_once_and_each_row_is_its_own_law(arm):
-    """Fuzzy laws that differ in numeric parameters only (K_v, one of them per joint,
-    K_null) share one call on their stacked parameters; other input gains, another law
-    class and an instant law are calls of their own; every row is bit for bit its own
+    """Fuzzy laws that differ in their quantities only (K_v, K_null) share one call on
+    their stacked parameters; K_v per joint against a scalar, other input gains, another
+    law class and an instant law are calls of their own; every row is bit for bit its own
     law at its instant alone."""
     from flexarm.controllers import CompositeController
     from flexarm.fuzzy import InputGains
@@ -498,7 +500,7 @@ def test_a_batch_calls_each_kind_of_law_once_and_each_row_is_its_own_law(arm):
     laws = [c.bind(plant, None) for c in laws]
     groups = law_groups(laws)
     assert sorted(np.atleast_1d(np.arange(7)[rows]).tolist() for _, rows in groups) == [
-        [0, 1, 2, 4], [3], [5], [6]]
+        [0, 2, 4], [1], [3], [5], [6]]
     loop = ClosedLoop([dataclasses.replace(_blocks(plant), controller=c) for c in laws])
     tau, dz = loop.law(stack_observations(observations), np.zeros((len(laws), 0)))
     assert dz.shape == (len(laws), 0)
@@ -538,31 +540,48 @@ def test_rows_of_one_controller_object_are_each_their_own_row(arm):
 
 @dataclass(frozen=True)
 class _Counted(Controller):
-    """A stacked-row law with a count (used as a size) and a weight vector of any length."""
+    """A stacked-row law with a count (used as a size), weights it sums, and a gain that
+    bind derives from the plant outside the dataclass fields."""
 
     name: ClassVar[str] = "counted"
-    gain: float = 1.0
-    terms: int = 2
+    gain: float = parameter(1.0, "N·m·s/rad", "damping")
+    terms: int = parameter(2, "", "a count")
     weights: tuple[float, ...] = (1.0,)
+
+    def bind(self, plant, trajectory):
+        bound = copy.copy(self)
+        object.__setattr__(bound, "spring", float(np.max(plant.joints.stiffness)))
+        return bound
 
     def law(self, obs: Observation, z: np.ndarray) -> tuple:
         rows = len(z)
-        scale = np.ones(self.terms).sum() * self.gain * np.asarray(self.weights).sum()
-        return -scale * obs.dqm, np.zeros((rows, 0)), np.zeros((rows, 0))
+        weight = np.asarray(self.weights).sum(axis=-1, keepdims=True)  # (N, 1) stacked
+        scale = np.ones(self.terms).sum() * self.gain * weight
+        tau = -np.reshape(scale, (-1, 1)) * obs.dqm * getattr(self, "spring", 1.0) / 500.0
+        return tau, np.zeros((rows, 0)), np.zeros((rows, 0))
 
 
-def test_only_quantities_stack_and_only_shapes_that_broadcast():
-    """A count (an int, used as a size) and an undeclared int never stack: rows with other
-    counts are calls of their own; weights of lengths that do not broadcast are too;
-    declared gains given as ints stack with floats."""
+def test_only_quantities_of_one_shape_stack(arm):
+    """A count (a parameter whose default is an int) never stacks; nor do a scalar and k
+    values of one field (a law may sum them), nor rows whose bind set other attributes
+    outside the fields; a quantity given as an int stacks with floats. Each run in a
+    batch of them is bit for bit the run alone."""
     from flexarm.stacking import law_groups, stacked_fields
 
     assert stacked_fields(_Counted()) == ("gain", "weights")
-    assert "kp" in stacked_fields(PDController(kp=3025))  # declared: an int is a quantity
+    assert "kp" in stacked_fields(PDController(kp=3025))  # a quantity given as an int
+    stiff, soft = (FlexibleJointArm(arm, LinearJoints(k, 1.0)) for k in (500.0, 200.0))
     laws = [_Counted(gain=1.0), _Counted(gain=2.0), _Counted(terms=3),
-            _Counted(weights=(1.0, 2.0)), _Counted(weights=(1.0, 2.0, 3.0))]
-    groups = sorted(np.atleast_1d(np.arange(5)[rows]).tolist() for _, rows in law_groups(laws))
-    assert groups == [[0, 1, 3], [2], [4]]
+            _Counted(weights=(1.0, 2.0)), _Counted(weights=(3.0, 4.0)), _Counted(gain=2)]
+    bound = [c.bind(stiff, None) for c in laws] + [_Counted().bind(soft, None)]
+    groups = sorted(np.atleast_1d(np.arange(7)[rows]).tolist()
+                    for _, rows in law_groups(bound))
+    assert groups == [[0, 1, 5], [2], [3, 4], [6]]
+    path, one = square(), SimulationSettings(duration=0.3)
+    runs = [Run(plant, c, path, one) for plant, c in
+            [(stiff, c) for c in laws] + [(soft, _Counted())]]
+    for run, outcome in zip(runs, simulate_many(runs, progress=False), strict=True):
+        _same(simulate(run.plant, run.controller, path, one), outcome.result)
 
 
 @dataclass(frozen=True)
@@ -681,7 +700,7 @@ class _Sloppy(Controller):
     def law(self, obs: Observation, z: np.ndarray) -> tuple:
         if self.at_start:
             raise ValueError("sloppy: no torque at the start")
-        if len(z) > 1:
+        if len(z) > 2:  # the samples' rows (a right-hand side is one, the check two)
             raise ZeroDivisionError("sloppy: a log divided by zero")
         return np.zeros_like(obs.q), np.zeros((len(z), 0)), np.zeros((len(z), 1))
 

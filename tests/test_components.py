@@ -118,6 +118,14 @@ class _WrongState(InstantController):
 
 
 @dataclass(frozen=True)
+class _BareTorque(InstantController):
+    name: ClassVar[str] = "bare_torque"
+
+    def instant(self, obs: Observation, z: np.ndarray) -> np.ndarray:
+        return np.zeros_like(obs.q)
+
+
+@dataclass(frozen=True)
 class _NoTuple(Controller):
     name: ClassVar[str] = "no_tuple"
 
@@ -132,6 +140,8 @@ class _NoTuple(Controller):
     (_WrongTorque(), r"'wrong_torque' .*torque has shape \(1, 3\), expected \(1, 2\)"),
     (_WrongState(), r"initial_state has shape \(1,\), but state_size is 2"),
     (_NoTuple(), r"'no_tuple' .*law must return \(tau, dz, logs\), got ndarray"),
+    (_BareTorque(), r"'bare_torque' .*instant must return \(tau, dz, logs\), with \(\) for "
+                    r"none, got ndarray"),
 ])
 def test_the_controller_contract_is_checked_before_integration(nominal, ctrl, match):
     calls = []

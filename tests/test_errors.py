@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
 
 import flexarm.errors as errors
@@ -158,6 +158,7 @@ def test_short_runs_fuzz(data):
 
 @settings(max_examples=60, deadline=None, database=None)
 @given(st.dictionaries(st.sampled_from(list(parameters(NonlinearJoints))), VALUES, max_size=5))
+@example({"friction": False, "gear_ratio": 5e-324})  # J_m / r overflowed (found by this test)
 def test_joint_section_fuzz(values):
     """Joint parameters of every type: a plant, or a ScenarioError naming [joints]."""
     try:

@@ -201,11 +201,21 @@ class InstantController(Controller):
     def law(self, obs: Observation, z: np.ndarray) -> Outputs:
         """:meth:`instant` row by row, stacked."""
         if len(z) == 1:  # a run's right-hand side: the one row, without a list to stack
-            one = self.instant(observation_row(obs, 0), z[0])
+            one = _check_instant(self, self.instant(observation_row(obs, 0), z[0]))
             return tuple(np.asarray(v, dtype=float).reshape(1, -1) for v in one)  # type: ignore[return-value]
         rows = [self.instant(observation_row(obs, i), z[i]) for i in range(len(z))]
+        _check_instant(self, rows[0])
         return tuple(np.array([r[k] for r in rows], dtype=float).reshape(len(rows), -1)  # type: ignore[return-value]
                      for k in range(3))
+
+
+def _check_instant(controller: Controller, out: Any) -> Any:
+    """``out`` if :meth:`InstantController.instant` returned three values, else the error."""
+    if not isinstance(out, tuple) or len(out) != 3:
+        raise ControllerError(
+            f"controller {controller.name!r} ({type(controller).__qualname__}): instant must "
+            f"return (tau, dz, logs), with () for none, got {type(out).__name__}")
+    return out
 
 
 #: Controllers by name (``controller.kind`` in a scenario, ``flexarm simulate

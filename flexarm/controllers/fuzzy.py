@@ -90,7 +90,7 @@ class FuzzyAdaptiveController(TaskComposite):
         bound="nonnegative")
     type_reduction: TypeReduction = parameter(
         "km", doc="type-2 reduction: km (Karnik–Mendel) or nie-tan", choices=TYPE_REDUCTIONS)
-    #: h of the position and velocity systems, (m,) each (stacked per row in a batch)
+    #: h of the position and velocity systems [N/m, N·s/m], (m,) each
     _hp: np.ndarray = field(init=False, repr=False, compare=False)
     _hv: np.ndarray = field(init=False, repr=False, compare=False)
 

@@ -141,8 +141,8 @@ class FuzzyGainSchedule:
     input_gains: InputGains = field(default_factory=InputGains)
     output_gains: OutputGains = field(default_factory=OutputGains)
     _bank: MamdaniBank = field(init=False, repr=False, compare=False)
-    _scaling: NDArray[np.float64] = field(init=False, repr=False, compare=False)
-    _axis_gains: tuple[NDArray[np.float64], NDArray[np.float64]] | None = field(
+    scaling: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    axis_gains: tuple[NDArray[np.float64], NDArray[np.float64]] | None = field(
         init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -164,11 +164,11 @@ class FuzzyGainSchedule:
             # per-axis gains: the errors are scaled per axis first, the engine by 1
             axis = (np.atleast_1d(np.asarray(g_pos, dtype=float)),
                     np.atleast_1d(np.asarray(g_vel, dtype=float)))
-            object.__setattr__(self, "_axis_gains", axis)
+            object.__setattr__(self, "axis_gains", axis)
             g_pos = g_vel = 1.0
         else:
-            object.__setattr__(self, "_axis_gains", None)
-        object.__setattr__(self, "_scaling", np.array(
+            object.__setattr__(self, "axis_gains", None)
+        object.__setattr__(self, "scaling", np.array(
             [[0.0, g_pos], [1.0, g_vel], [1.0, g_vel]]))
 
     def lambdas(self, e_pos: ArrayLike, e_vel: ArrayLike
@@ -187,7 +187,7 @@ class FuzzyGainSchedule:
             FuzzyError: for shapes that differ or are not 1-D or 2-D, per-axis gains of
                 another length than m, or an error that is NaN or infinite.
         """
-        return scaled_lambdas(self._bank, self._scaling, self._axis_gains, e_pos, e_vel)
+        return scaled_lambdas(self._bank, self.scaling, self.axis_gains, e_pos, e_vel)
 
     def evaluate(self, u_pos: ArrayLike, u_vel: ArrayLike
                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -371,7 +371,7 @@ class IntervalType2Schedule:
             FuzzyError: for shapes that differ or are not 1-D or 2-D, per-axis gains of
                 another length than m, or an error that is NaN or infinite.
         """
-        return scaled_lambdas(self._bank, self.base._scaling, self.base._axis_gains, e_pos,
+        return scaled_lambdas(self._bank, self.base.scaling, self.base.axis_gains, e_pos,
                               e_vel)
 
     def evaluate(self, u_pos: ArrayLike, u_vel: ArrayLike

@@ -207,7 +207,8 @@ class NonlinearJoints:
             return None
         jm = np.atleast_1d(np.asarray(self.motor_inertia, dtype=float))
         r = np.broadcast_to(np.atleast_1d(np.asarray(self.gear_ratio, dtype=float)), jm.shape)
-        return np.triu(np.broadcast_to(jm / r, (jm.size, jm.size)), k=1)
+        with np.errstate(over="ignore"):  # a tiny ratio: refused by the plant, not a warning
+            return np.triu(np.broadcast_to(jm / r, (jm.size, jm.size)), k=1)
 
     def nominal_stiffness(self) -> np.ndarray:
         """k1 [N·m/rad] per joint, the large-deflection stiffness (the note's k)."""
