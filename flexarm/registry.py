@@ -36,12 +36,16 @@ class Registry(Generic[T]):
         group: the entry point group plugins register in, e.g. ``"flexarm.controllers"``.
         what: what a component is called in messages, e.g. ``"controller"``.
         error: the error class for an unknown name or a bad plugin.
+        base: the class every component subclasses (a plugin that does not is refused),
+            or None.
     """
 
-    def __init__(self, group: str, what: str, error: type[FlexarmError]) -> None:
+    def __init__(self, group: str, what: str, error: type[FlexarmError],
+                 base: type | None = None) -> None:
         self.group = group
         self.what = what
         self.error = error
+        self.base = base
         self._classes: dict[str, T] = {}
         self._plugins_loaded = False
 
@@ -78,6 +82,10 @@ class Registry(Generic[T]):
             if not isinstance(cls, type):
                 raise self.error(f"the {self.what} plugin {point.name!r} ({point.value}) is "
                                  f"not a class")
+            if self.base is not None and not issubclass(cls, self.base):
+                raise self.error(
+                    f"the {self.what} plugin {point.name!r} ({point.value}) is not a "
+                    f"{self.what}: {_where(cls)} does not subclass {_where(self.base)}")
             own = cls.__dict__.get("name")
             if isinstance(own, str) and own and own != point.name:
                 raise self.error(

@@ -141,10 +141,10 @@ def check_stacking(controller: Controller, obs: Observation, z: np.ndarray) -> N
     other = copy.copy(controller)
     for name in stacked_fields(controller):
         object.__setattr__(other, name, np.asarray(getattr(controller, name), float) * 1.01)
-    a = obs.arm
-    nudged = Observation(obs.t + 0.1, obs.q + 0.01, obs.dq + 0.01, obs.qm - 0.01,
-                         obs.dqm - 0.01, a, obs.y_ref * 1.001 + 1e-3,
-                         obs.dy_ref * 1.001 + 1e-3, obs.p_d + 1e-3, obs.v_d - 1e-3)
+    nudged = dataclasses.replace(
+        obs, t=obs.t + 0.1, q=obs.q + 0.01, dq=obs.dq + 0.01, qm=obs.qm - 0.01,
+        dqm=obs.dqm - 0.01, y_ref=obs.y_ref * 1.001 + 1e-3, dy_ref=obs.dy_ref * 1.001 + 1e-3,
+        p_d=obs.p_d + 1e-3, v_d=obs.v_d - 1e-3)
     zs = np.array([z, np.asarray(z) * 1.01 + 1e-3]).reshape(2, -1)
     who = f"controller {controller.name!r} ({type(controller).__qualname__})"
     rule = ("row i of a law's results must depend on row i alone, and its quantities "

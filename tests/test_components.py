@@ -253,6 +253,27 @@ def test_a_plugin_whose_entry_point_and_class_names_differ_is_refused(tmp_path):
         "be the same")
 
 
+def test_a_plugin_that_is_not_a_controller_is_refused_as_such(monkeypatch):
+    """An entry point that names another class (a typo, the wrong module) is refused as
+    not a controller, rather than as a controller without a name."""
+    from importlib.metadata import EntryPoint
+
+    import flexarm.registry
+    from flexarm.controllers.base import Controller
+    from flexarm.errors import ControllerError
+    from flexarm.registry import Registry
+
+    point = EntryPoint("array", "numpy:ndarray", "flexarm.test")
+    monkeypatch.setattr(flexarm.registry, "entry_points", lambda group: [point])
+    registry: Registry[type] = Registry("flexarm.test", "controller", ControllerError,
+                                        base=Controller)
+    with pytest.raises(ControllerError, match=r"the controller plugin 'array' "
+                                              r"\(numpy:ndarray\) is not a controller: "
+                                              r"numpy.ndarray does not subclass "
+                                              r"flexarm.controllers.base.Controller"):
+        registry.names()
+
+
 def test_keys_escape_a_bar_in_a_meaning(monkeypatch):
     """A "|" in a parameter's meaning would split its cell of the generated table."""
     from typing import ClassVar

@@ -222,7 +222,7 @@ def _check_instant(controller: Controller, out: Any) -> Any:
 #: --controller``); plugins register through the entry point group
 #: ``flexarm.controllers`` (:mod:`flexarm.registry`).
 CONTROLLERS: Registry[type[Controller]] = Registry(
-    "flexarm.controllers", "controller", ControllerError)
+    "flexarm.controllers", "controller", ControllerError, base=Controller)
 
 
 def law_at(controller: Controller, obs: Observation, z: np.ndarray) -> tuple[np.ndarray, ...]:
