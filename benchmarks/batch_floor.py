@@ -40,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from run import _stiffness_tasks, nominal_plant  # noqa: E402 - the benchmark's workload
 
 from flexarm import FuzzyAdaptiveController, load_arm, simulate, square  # noqa: E402
-from flexarm.fuzzy.engine import kernel_module  # noqa: E402
+from flexarm.fuzzy.tables import kernel_module  # noqa: E402
 
 
 def _best(f: Any, number: int, repeat: int = 7) -> float:

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from flexarm.fuzzy import engine, note_gain_schedule
+from flexarm.fuzzy import note_gain_schedule, tables
 from flexarm.fuzzy.note import INPUT_NAMES, POSITION_OUTPUT_NAMES, TABLE_1, TABLE_2
 from flexarm.fuzzy.note import VELOCITY_OUTPUT_NAMES as VEL_NAMES
 
@@ -73,12 +73,12 @@ def numpy_fallback(schedule: Any) -> Lambdas:
     """``schedule.lambdas`` forced onto the numpy path (as without numba)."""
 
     def lambdas(e_pos: np.ndarray, e_vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        saved = engine.kernel_module
-        engine.kernel_module = lambda: None  # type: ignore[assignment]
+        saved = tables.kernel_module
+        tables.kernel_module = lambda: None  # type: ignore[assignment]
         try:
             return schedule.lambdas(e_pos, e_vel)
         finally:
-            engine.kernel_module = saved  # type: ignore[assignment]
+            tables.kernel_module = saved  # type: ignore[assignment]
 
     return lambdas
 
@@ -218,7 +218,7 @@ def bench_fuzzy(quick: bool = False) -> dict[str, Any]:
     few = steps[:4] if quick else steps[:8]
     repeat = 3 if quick else 7
     ours = schedule.lambdas
-    result: dict[str, Any] = {"fuzzy_kernel": engine.active_kernel()}
+    result: dict[str, Any] = {"fuzzy_kernel": tables.active_kernel()}
     both = time_side_by_side({"ours": ours, "numpy": numpy_fallback(schedule)}, steps,
                              repeat * 3, 5 if quick else 20)
     result["fuzzy_eval_us"], result["fuzzy_numpy_us"] = both["ours"], both["numpy"]

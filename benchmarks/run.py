@@ -51,7 +51,7 @@ from flexarm import (
     simulate,
     square,
 )
-from flexarm.fuzzy import engine
+from flexarm.fuzzy import tables
 from flexarm.metrics import evaluate
 from flexarm.reproduction.reproduce import CONTROLLERS, PLANTS
 from flexarm.scenario import load_scenario
@@ -123,18 +123,18 @@ def bench_nominal(repeat: int) -> dict[str, Any]:
     """
     plant = nominal_plant()
     walls, numpy_walls, result = [], [], None
-    compiled = engine.kernel_module
+    compiled = tables.kernel_module
     for _ in range(repeat):
         start = time.perf_counter()
         result = simulate(plant, FuzzyAdaptiveController(), square())
         walls.append(time.perf_counter() - start)
-        engine.kernel_module = lambda: None  # type: ignore[assignment]
+        tables.kernel_module = lambda: None  # type: ignore[assignment]
         try:
             start = time.perf_counter()
             simulate(plant, FuzzyAdaptiveController(), square())
             numpy_walls.append(time.perf_counter() - start)
         finally:
-            engine.kernel_module = compiled  # type: ignore[assignment]
+            tables.kernel_module = compiled  # type: ignore[assignment]
     assert result is not None
     tight = simulate(
         plant, FuzzyAdaptiveController(), square(), rtol=1e-9, atol=1e-11, method="DOP853"

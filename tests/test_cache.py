@@ -15,7 +15,7 @@ PACKAGE = Path(flexarm.__file__).parent
 #: Loads the compiled kernel (a first call compiles it or loads it from the cache) and
 #: prints λ(0), where numba's setting stands afterwards, and the folder numba caches the
 #: kernel in (its dispatcher's cache locator).
-KERNEL = ("from flexarm.fuzzy import note_gain_schedule; from flexarm.fuzzy.engine import "
+KERNEL = ("from flexarm.fuzzy import note_gain_schedule; from flexarm.fuzzy.tables import "
           "active_kernel, kernel_module; print(note_gain_schedule().lambdas([0.0], [0.0])"
           "[0][0]); assert active_kernel() == 'numba'; import numba.core.config as c; "
           "print(repr(c.CACHE_DIR)); print(kernel_module().run_scaled._cache._cache_path)")

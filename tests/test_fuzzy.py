@@ -27,12 +27,12 @@ from flexarm.fuzzy import (
     adaptation_curve,
     adaptation_surface,
     build_note_schedule,
-    engine,
     load_fuzzy_export,
     note_gain_schedule,
     schedule_from_dict,
     schedule_to_dict,
     set_from_dict,
+    tables,
     write_fuzzy_export,
 )
 from flexarm.fuzzy.note import INPUT_NAMES, POSITION_OUTPUT_NAMES, TABLE_1, TABLE_2
@@ -209,16 +209,16 @@ def test_bank_validation():
 
 @pytest.fixture(params=["numba", "numpy"])
 def kernel(request, monkeypatch):
-    """Run a test on the compiled kernel and on the numpy fallback (engine.KERNELS)."""
+    """Run a test on the compiled kernel and on the numpy fallback (tables.KERNELS)."""
     if request.param == "numba":
         try:
             from flexarm.fuzzy import kernel as compiled
         except Exception as exc:  # as the engine does: no numba, the numpy path only
             pytest.skip(f"numba does not import: {exc}")
-        monkeypatch.setattr(engine, "kernel_module", lambda: compiled)
+        monkeypatch.setattr(tables, "kernel_module", lambda: compiled)
     else:
-        monkeypatch.setattr(engine, "kernel_module", lambda: None)
-    assert engine.active_kernel() == request.param
+        monkeypatch.setattr(tables, "kernel_module", lambda: None)
+    assert tables.active_kernel() == request.param
     return request.param
 
 

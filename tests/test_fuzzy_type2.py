@@ -15,10 +15,10 @@ from flexarm.fuzzy import (
     IntervalType2Bank,
     IntervalType2Schedule,
     build_note_schedule,
-    engine,
     load_fuzzy_export,
     note_gain_schedule,
     schedule_from_dict,
+    tables,
     write_fuzzy_export,
 )
 from flexarm.fuzzy.type2 import interval_set
@@ -36,9 +36,9 @@ def kernel(request, monkeypatch):
             from flexarm.fuzzy import kernel as compiled
         except Exception as exc:
             pytest.skip(f"numba does not import: {exc}")
-        monkeypatch.setattr(engine, "kernel_module", lambda: compiled)
+        monkeypatch.setattr(tables, "kernel_module", lambda: compiled)
     else:
-        monkeypatch.setattr(engine, "kernel_module", lambda: None)
+        monkeypatch.setattr(tables, "kernel_module", lambda: None)
     return request.param
 
 
@@ -82,9 +82,9 @@ def test_kernel_equals_numpy_path_and_bounds_hold_the_type1_value(monkeypatch):
         for reduction in ("km", "nie-tan"):
             bank = IntervalType2Bank((NOTE.position_system, NOTE.velocity_system),
                                      ((0, 1), (2,)), footprint, reduction)
-            monkeypatch.setattr(engine, "kernel_module", lambda: compiled)
+            monkeypatch.setattr(tables, "kernel_module", lambda: compiled)
             fast = bank.evaluate_many(X)
-            monkeypatch.setattr(engine, "kernel_module", lambda: None)
+            monkeypatch.setattr(tables, "kernel_module", lambda: None)
             assert np.abs(fast - bank.evaluate_many(X)).max() <= EXACT
         # the type-1 set of width σ lies inside the footprint, so its output lies in the
         # type-reduced interval [y_l, y_r] (the areas of its rules lie in theirs)

@@ -37,8 +37,8 @@ from flexarm.fuzzy import (
     GaussRightShoulder,
     MamdaniSystem,
     Sigmoid,
-    engine,
     note_gain_schedule,
+    tables,
 )
 from flexarm.loop import Blocks, ClosedLoop
 from flexarm.plant import _solve_small
@@ -98,8 +98,8 @@ def test_compiled_kernel_equals_the_numpy_engine_on_random_systems(compiled, see
     t = system.tables
     X = rng.uniform(-1.5, 1.5, (200, system.n_inputs))
     X[:3] = [[-np.inf], [np.inf], [0.0]]
-    ref = engine._run_numpy(t, X)
-    fast = engine._run_compiled(compiled, t, X)
+    ref = tables.run_numpy(t, X)
+    fast = tables.run_compiled(compiled, t, X)
     if ref is None:  # some row fires no rule: both must say so
         assert fast is None
         return
@@ -115,7 +115,7 @@ def test_compiled_kernel_reports_what_the_numpy_engine_reports(compiled):
         rules=(((0,), 0), ((1,), 1)))
     t = system.tables
     for X in (np.array([[np.nan]]), np.array([[-50.0]]), np.zeros((0, 1))):
-        ref, fast = engine._run_numpy(t, X), engine._run_compiled(compiled, t, X)
+        ref, fast = tables.run_numpy(t, X), tables.run_compiled(compiled, t, X)
         assert (ref is None) == (fast is None)
         if ref is not None:
             assert fast.shape == ref.shape == (X.shape[0], 1)
@@ -127,13 +127,13 @@ def test_compiled_kernel_reports_what_the_numpy_engine_reports(compiled):
 
 
 def test_the_notes_lambdas_are_the_same_with_and_without_numba(compiled, monkeypatch):
-    monkeypatch.setattr(engine, "kernel_module", lambda: compiled)
+    monkeypatch.setattr(tables, "kernel_module", lambda: compiled)
     rng = np.random.default_rng(7)
     e_pos = np.concatenate([rng.normal(0, 0.1, 500), [0.0, 1e300, -1e300, 2.0, -2.0]])
     e_vel = np.concatenate([rng.normal(0, 2.0, 500), [0.0, -1e300, 1e300, 30.0, -30.0]])
     lam_fast = NOTE.lambdas(e_pos, e_vel)
-    monkeypatch.setattr(engine, "kernel_module", lambda: None)
-    assert engine.active_kernel() == "numpy"
+    monkeypatch.setattr(tables, "kernel_module", lambda: None)
+    assert tables.active_kernel() == "numpy"
     lam_ref = NOTE.lambdas(e_pos, e_vel)
     for fast, ref in zip(lam_fast, lam_ref, strict=True):
         assert np.abs(fast - ref).max() <= FUZZY_EXACT
@@ -143,14 +143,14 @@ def test_the_notes_lambdas_are_the_same_with_and_without_numba(compiled, monkeyp
 
 
 def test_nonfinite_errors_are_named_on_the_compiled_path(compiled, monkeypatch):
-    monkeypatch.setattr(engine, "kernel_module", lambda: compiled)
-    assert engine.active_kernel() == "numba"
+    monkeypatch.setattr(tables, "kernel_module", lambda: compiled)
+    assert tables.active_kernel() == "numba"
     with pytest.raises(FuzzyError, match=r"e_pos\[0\] must be finite, got nan"):
         NOTE.lambdas([np.nan], [0.0])
 
 
 def test_kernel_choice_by_environment(monkeypatch):
-    choose = engine.kernel_module.__wrapped__
+    choose = tables.kernel_module.__wrapped__
     monkeypatch.setenv("FLEXARM_FUZZY_KERNEL", "numpy")
     assert choose() is None
     monkeypatch.setenv("FLEXARM_FUZZY_KERNEL", "fortran")
@@ -352,9 +352,9 @@ def test_sampled_outputs_equal_the_right_hand_sides_functions(nominal):
 
 def test_the_nominal_run_is_the_same_without_numba(nominal, compiled, monkeypatch):
     """The whole nominal run on the numpy fuzzy path against the compiled one."""
-    monkeypatch.setattr(engine, "kernel_module", lambda: compiled)
+    monkeypatch.setattr(tables, "kernel_module", lambda: compiled)
     fast = simulate(nominal, FuzzyAdaptiveController(), square(), duration=20.0)
-    monkeypatch.setattr(engine, "kernel_module", lambda: None)
+    monkeypatch.setattr(tables, "kernel_module", lambda: None)
     slow = simulate(nominal, FuzzyAdaptiveController(), square(), duration=20.0)
     # rounding-level differences of the lambdas (1e-14) pass through the adaptive steps;
     # a micrometre is a thousand times below the run's accuracy (0.014 mm) and the target

@@ -12,7 +12,7 @@ of a positive float64 sort as the float does, so ``bits(alpha) >> 50`` numbers b
 a quarter octave, and a table gives the first breakpoint row of each bucket. The search
 then scans forward from there (past at most a few breakpoints) with exact comparisons.
 
-Tables (built by ``engine.compile_tables``; few arrays, because numba's call overhead grows
+Tables (built by ``tables.compile_tables``; few arrays, because numba's call overhead grows
 with the number of arguments and one control step is a few microseconds):
 
 * ``sets`` (S, 6) float: per input set, the input column, the centre c (or a sigmoid's

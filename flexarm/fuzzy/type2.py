@@ -56,16 +56,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from flexarm.errors import FuzzyError
-from flexarm.fuzzy import engine
-from flexarm.fuzzy.engine import (
-    MamdaniBank,
-    MamdaniSystem,
-    Tables,
-    fuzzify,
-    infer,
-)
+from flexarm.fuzzy import tables
+from flexarm.fuzzy.engine import MamdaniBank, MamdaniSystem
 from flexarm.fuzzy.schedule import FuzzyGainSchedule, InputGains, OutputGains, scaled_lambdas
 from flexarm.fuzzy.sets import Gauss, GaussLeftShoulder, GaussRightShoulder, MembershipSet
+from flexarm.fuzzy.tables import Tables, fuzzify, infer
 
 __all__ = [
     "TYPE2_SETS",
@@ -247,7 +242,7 @@ class IntervalType2Bank:
 
     def _run(self, X: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """Outputs (N, n_systems) by the active kernel; None where undefined."""
-        kernel = engine.kernel_module()  # looked up at call time (tests switch it)
+        kernel = tables.kernel_module()  # looked up at call time (tests switch it)
         if kernel is not None:
             out, status = kernel.run_type2(np.ascontiguousarray(X), *self._args)
             return out.T if status == kernel.OK else None
@@ -294,7 +289,7 @@ class IntervalType2Bank:
         Returns:
             Outputs (n_systems, N), or None if an entry of a or b is not finite.
         """
-        return engine.run_scaled("run_scaled_type2", self._args, self.evaluate_many, a, b,
+        return tables.run_scaled("run_scaled_type2", self._args, self.evaluate_many, a, b,
                                  scaling)
 
 
