@@ -31,8 +31,9 @@ import numpy as np
 
 from flexarm.arm import Arm
 from flexarm.errors import ExportError
+from flexarm.output.offline import import_meshcat
 from flexarm.output.results import atomic_path
-from flexarm.output.scene import import_meshcat, scene_html, visual_model
+from flexarm.output.scene import scene_html, visual_model
 from flexarm.result import SimulationResult
 
 #: Target of the automatic deflection scale: the 95th percentile of |q_m − q| is drawn
