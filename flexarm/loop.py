@@ -213,6 +213,12 @@ class ClosedLoop:
         terms = self.terms(seen[:, :n], seen[:, n : 2 * n])
         obs = self.observation(t, seen, x_ref, terms)
         tau, dz = self.law(obs, z)
+        if not np.isfinite(tau).all():  # from a finite state (check): the law's own doing
+            r = int(np.flatnonzero(~np.isfinite(tau).all(axis=1))[0])
+            c = self.blocks[r].controller
+            raise SimulationError(self.failure(
+                r, f"controller {c.name!r} ({type(c).__qualname__}) returned a non-finite "
+                f"torque {tau[r].tolist()} N·m", float(t[r]), X[r]))
         plant_terms = terms if self.true_terms is None else self.true_terms(
             x_plant[:, :n], x_plant[:, n : 2 * n])
         perturbations = self.perturbations

@@ -99,6 +99,19 @@ class Exploding(InstantController):
         return 1e9 * np.exp(obs.t * 50) * np.ones(2), (), ()
 
 
+class _GivesUp(InstantController):
+    """A finite torque until 0.3 s, NaN after."""
+
+    def instant(self, obs, z):
+        return np.full(2, np.nan if obs.t > 0.3 else 1.0), (), ()
+
+
+def test_a_non_finite_torque_names_the_controller(nominal):
+    with pytest.raises(SimulationError, match=r"controller 'controller' \(_GivesUp\) returned "
+                                              r"a non-finite torque \[nan, nan\] N·m at t = 0\.3"):
+        simulate(nominal, _GivesUp(), square(), duration=1.0)
+
+
 def test_divergence_reports_time_and_state(nominal):
     with pytest.raises(SimulationError, match=r"diverged at t = .* s: q = \[.*\] rad"):
         simulate(nominal, Exploding(), square(), duration=2.0)

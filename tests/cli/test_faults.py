@@ -314,8 +314,9 @@ def test_outputs_are_evaluated_chunk_by_chunk(monkeypatch):
     monkeypatch.setattr(FuzzyAdaptiveController, "law", recording)
     monkeypatch.setattr(importlib.import_module("flexarm.loop"), "_SAMPLE_CHUNK", 700)
     chunked, _ = scenario.run()
-    # one row per right-hand side of the run alone, then the 2001 samples in chunks
-    assert set(sizes[:-3]) == {1} and sizes[-3:] == [700, 700, 601]
+    # the checks before integrating (one row; two stacked, check_stacking), one row per
+    # right-hand side of the run alone, then the 2001 samples in chunks
+    assert set(sizes[:-3]) == {1, 2} and sizes[-3:] == [700, 700, 601]
     for name in ("t", "q", "dq", "qm", "dqm", "tau", "y", "y_ref", "p_d", "v_d", "z"):
         np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name))
     for name, values in whole.logs.items():
