@@ -71,7 +71,6 @@ class Registry(Generic[T]):
     def _load_plugins(self) -> None:
         if self._plugins_loaded:
             return
-        self._plugins_loaded = True
         for point in entry_points(group=self.group):
             try:
                 cls = point.load()
@@ -93,6 +92,7 @@ class Registry(Generic[T]):
                     f"{own!r} in its class: the entry point's name and the class's name "
                     f"select it, so they must be the same")
             self.register(cast(T, cls))
+        self._plugins_loaded = True  # after every plugin: a refused one is refused again
 
     def names(self) -> tuple[str, ...]:
         """Every registered name, flexarm's own first, then plugins."""

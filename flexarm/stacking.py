@@ -2,16 +2,18 @@
 
 The closed loop (:mod:`flexarm.loop`) evaluates N runs at once. A component whose
 methods are element-wise (a joint model, the reference model, a controller's law) serves
-all of its rows as one object whose numeric fields are stacked per row
-(:func:`stack_fields`); rows whose components differ in anything else are grouped
-(:func:`law_groups`, :func:`fixed_fields`, :func:`same_trajectory`).
+all of its rows as one object whose quantities are stacked per row (:func:`stacked_fields`,
+:func:`stack_fields`); rows whose components differ in anything else are grouped
+(:func:`law_groups`, :func:`fixed_fields`, :func:`same_trajectory`). A law is held to
+this once per run, before integration (:func:`check_stacking`).
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -22,7 +24,7 @@ from flexarm.controllers.base import (
     Observation,
     stack_observations,
 )
-from flexarm.errors import ControllerError, FlexarmError
+from flexarm.errors import ControllerError
 from flexarm.parameters import parameters
 
 
@@ -126,36 +128,47 @@ def _same_kind(a: Controller, b: Controller) -> bool:
 def check_stacking(controller: Controller, obs: Observation, z: np.ndarray) -> None:
     """Hold a law on stacked rows to its contract once, before integration.
 
-    On two rows that differ in their instant (``obs`` and a nudged copy) and in the law's
-    quantities (a copy with each :func:`stacked_fields` value × 1.01), the stacked call
-    (:func:`stack_fields`) gives each row what its own law gives alone, bit for bit: what
-    makes a run in a batch the same run alone (docs/controllers.md, "A law on stacked
-    rows"). An :class:`~flexarm.controllers.base.InstantController` is its own rows and
-    is not checked.
+    Two rows that differ in their instant (copies of ``obs`` with every state, term and
+    signal nudged by one step and by two, off the start's zeros) and, for a dataclass, in
+    the law's quantities (a copy with each :func:`stacked_fields` value × 1.01, or 1e-3
+    where it is 0), evaluated stacked as a batch would (:func:`stack_fields`), must give
+    each row what its own law gives alone, bit for bit: what makes a run in a batch the
+    same run alone (docs/controllers.md, "A law on stacked rows"). Inputs the law cannot
+    take alone (it raises there, e.g. a nudged quantity out of its range) are not judged:
+    the check retries with the law's own quantities, then passes. An
+    :class:`~flexarm.controllers.base.InstantController` is its own rows: not checked.
 
     Raises:
-        ControllerError: naming the law and what differs (or what the stacked call raised).
+        ControllerError: naming the law and what differs, or what the stacked call raised
+            where every row alone did not.
     """
-    if isinstance(controller, InstantController) or not dataclasses.is_dataclass(controller):
+    if isinstance(controller, InstantController):
         return
-    other = copy.copy(controller)
-    for name in stacked_fields(controller):
-        object.__setattr__(other, name, np.asarray(getattr(controller, name), float) * 1.01)
-    nudged = dataclasses.replace(
-        obs, t=obs.t + 0.1, q=obs.q + 0.01, dq=obs.dq + 0.01, qm=obs.qm - 0.01,
-        dqm=obs.dqm - 0.01, y_ref=obs.y_ref * 1.001 + 1e-3, dy_ref=obs.dy_ref * 1.001 + 1e-3,
-        p_d=obs.p_d + 1e-3, v_d=obs.v_d - 1e-3)
-    zs = np.array([z, np.asarray(z) * 1.01 + 1e-3]).reshape(2, -1)
+    rows = [_nudged(obs, 1.0), _nudged(obs, 2.0)]  # off the start's zeros (rest, no error)
+    z = np.asarray(z)
+    zs = np.array([z * 1.01 + 1e-3, z * 1.02 + 2e-3]).reshape(2, -1)
+    tried: list[Controller] = (
+        [_nudged_quantities(controller)] if dataclasses.is_dataclass(controller) else [])
+    for other in [*tried, controller]:
+        alone = _quietly(lambda o=other: [  # type: ignore[misc]
+            law.law(stack_observations([row]), zz[None])
+            for law, row, zz in ((controller, rows[0], zs[0]), (o, rows[1], zs[1]))])
+        if alone is not None:
+            break
+    else:
+        return  # the nudged instant is outside what the law takes alone: nothing to judge
+    both_rows = stack_observations(rows)
+    stacked = controller if other is controller else stack_fields([controller, other])
     who = f"controller {controller.name!r} ({type(controller).__qualname__})"
-    rule = ("row i of a law's results must depend on row i alone, and its quantities "
-            "broadcast against the rows when stacked (docs/controllers.md, \"A law on "
-            "stacked rows\"); or write it for one instant (InstantController)")
+    rule = ("row i of a law's results must depend on row i alone, its quantities broadcast "
+            "against the rows when stacked, and its sums run in the same order for any "
+            "number of rows (element-wise products or np.einsum, not a BLAS matrix product "
+            "such as @ or np.dot across rows); docs/controllers.md, \"A law on stacked "
+            "rows\"; or write it for one instant (InstantController)")
     try:
-        both = stack_fields([controller, other]).law(stack_observations([obs, nudged]), zs)
-        alone = [law.law(stack_observations([o]), zz[None])
-                 for law, o, zz in ((controller, obs, zs[0]), (other, nudged, zs[1]))]
-    except FlexarmError:
-        raise
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            both = stacked.law(both_rows, zs)
     except Exception as exc:
         raise ControllerError(f"{who}: its law on two stacked rows raised "
                               f"{type(exc).__name__}: {exc}; {rule}") from exc
@@ -167,13 +180,46 @@ def check_stacking(controller: Controller, obs: Observation, z: np.ndarray) -> N
                                       f"{r} is not what that row gives alone; {rule}")
 
 
+def _nudged(obs: Observation, k: float) -> Observation:
+    """``obs`` with every state, link term and signal moved by k small steps (M symmetric)."""
+    a = obs.arm
+    arm = dataclasses.replace(a, M=a.M * (1 + 1e-3 * k), h=a.h + 1e-3 * k,
+                              J=a.J * (1 + 1e-3 * k), position=a.position + 1e-3 * k,
+                              velocity=a.velocity - 1e-3 * k)
+    return dataclasses.replace(
+        obs, t=obs.t + 0.1 * k, q=obs.q + 0.01 * k, dq=obs.dq + 0.01 * k,
+        qm=obs.qm - 0.01 * k, dqm=obs.dqm - 0.01 * k, arm=arm,
+        y_ref=obs.y_ref * (1 + 1e-3 * k) + 1e-3 * k,
+        dy_ref=obs.dy_ref * (1 + 1e-3 * k) + 1e-3 * k, p_d=obs.p_d + 1e-3 * k,
+        v_d=obs.v_d - 1e-3 * k)
+
+
+def _nudged_quantities(controller: Controller) -> Controller:
+    """A copy of ``controller`` with each stacked quantity × 1.01 (1e-3 where it is 0)."""
+    other = copy.copy(controller)
+    for name in stacked_fields(controller):
+        value = np.asarray(getattr(controller, name), float)
+        object.__setattr__(other, name, np.where(value == 0.0, 1e-3, value * 1.01))
+    return other
+
+
+def _quietly(evaluate: Callable[[], Any]) -> Any:
+    """``evaluate()`` without floating-point warnings, or None if it raises."""
+    try:
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return evaluate()
+    except Exception:  # noqa: BLE001 - not judged: the law cannot take these inputs alone
+        return None
+
+
 def _equal(x: Any, y: Any) -> bool:
     """Equality of two field values, arrays entry by entry; False where it cannot tell."""
     if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
         return bool(np.array_equal(x, y))
     try:
         return bool(x == y)
-    except (TypeError, ValueError):  # e.g. a table holding arrays: "truth value ambiguous"
+    except Exception:  # noqa: BLE001 - e.g. a table of arrays ("truth value ambiguous")
         return False
 
 

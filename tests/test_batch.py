@@ -600,6 +600,56 @@ class _Mixing(Controller):
         return tau, np.zeros((rows, 0)), np.zeros((rows, 0))
 
 
+@dataclass(frozen=True)
+class _FirstRowTerms(Controller):
+    """Reads row 0's Jacobian for every row (couples the rows through the link terms)."""
+
+    name: ClassVar[str] = "first_row_terms"
+    gain: float = 3.0
+
+    def law(self, obs: Observation, z: np.ndarray) -> tuple:
+        J = np.broadcast_to(obs.arm.J[:1], obs.arm.J.shape)
+        tau = np.einsum("rmn,rm->rn", J, self.gain * obs.error[:, :2])
+        return tau, np.zeros((len(z), 0)), np.zeros((len(z), 0))
+
+
+@dataclass(frozen=True)
+class _ZeroMax(Controller):
+    """A quantity 0 by default, taken as its largest over the rows (couples them)."""
+
+    name: ClassVar[str] = "zero_max"
+    extra: float = 0.0
+
+    def law(self, obs: Observation, z: np.ndarray) -> tuple:
+        tau = -(1.0 + np.max(self.extra)) * obs.dqm
+        return tau, np.zeros((len(z), 0)), np.zeros((len(z), 0))
+
+
+class _Plain(Controller):
+    """Not a dataclass: every row gets row 0's motor damping."""
+
+    name: ClassVar[str] = "plain"
+
+    def law(self, obs: Observation, z: np.ndarray) -> tuple:
+        tau = -np.broadcast_to(obs.dqm[:1], obs.dqm.shape).copy()
+        return tau, np.zeros((len(z), 0)), np.zeros((len(z), 0))
+
+
+@dataclass(frozen=True)
+class _Ranged(Controller):
+    """Valid for w <= 1 only (sqrt(1 − w)); refuses w > 1 when ``strict``."""
+
+    name: ClassVar[str] = "ranged"
+    w: float = 1.0
+    strict: bool = False
+
+    def law(self, obs: Observation, z: np.ndarray) -> tuple:
+        if self.strict and np.any(np.asarray(self.w) > 1.0):
+            raise ValueError("ranged: w must be <= 1")
+        tau = -(1.0 + np.sqrt(1.0 - np.asarray(self.w))) * obs.dqm
+        return tau, np.zeros((len(z), 0)), np.zeros((len(z), 0))
+
+
 def test_a_law_whose_rows_are_not_its_own_is_refused_before_integration(arm, path):
     """A law on stacked rows that couples its rows, or whose gain does not broadcast when
     stacked, would give a run other numbers in a batch than alone (or fall back to row by
@@ -607,13 +657,50 @@ def test_a_law_whose_rows_are_not_its_own_is_refused_before_integration(arm, pat
     in a batch alike. The shipped stacked laws pass the same check in every run."""
     plant = FlexibleJointArm(arm, LinearJoints(500.0, 1.0))
     one = SimulationSettings(duration=0.5)
-    for law, what in ((_Mixing(), "torque of row 1 is not what that row gives alone"),
-                      (_Mixing(mix=False), "raised TypeError")):
-        with pytest.raises(ControllerError, match=f"controller 'mixing'.*{what}.*A law on "
+    for law, what in ((_Mixing(), "is not what that row gives alone"),
+                      (_Mixing(mix=False), "raised TypeError"),
+                      (_FirstRowTerms(), "is not what that row gives alone"),
+                      (_ZeroMax(), "is not what that row gives alone"),
+                      (_Plain(), "is not what that row gives alone")):
+        with pytest.raises(ControllerError, match=f"controller '{law.name}'.*{what}.*A law on "
                                                   "stacked rows"):
             simulate(plant, law, path, one)
         outcome, = simulate_many([Run(plant, law, path, one)], progress=False)
         assert isinstance(outcome.error, ControllerError) and what in str(outcome.error)
+    # inputs the law cannot take alone are not judged: no false refusal
+    for law in (_Ranged(), _Ranged(strict=True)):
+        assert simulate(plant, law, path, one).t[-1] == 0.5
+
+
+class _Incomparable:
+    """A table whose == raises (as an array-valued one would)."""
+
+    def __eq__(self, other: object) -> bool:
+        raise RuntimeError("cannot compare")
+
+    __hash__ = object.__hash__
+
+
+@dataclass(frozen=True)
+class _WithTable(Controller):
+    name: ClassVar[str] = "with_table"
+    table: object = None
+
+    def law(self, obs: Observation, z: np.ndarray) -> tuple:
+        return -obs.dqm, np.zeros((len(z), 0)), np.zeros((len(z), 0))
+
+
+def test_a_field_that_cannot_compare_makes_a_call_of_its_own(arm, path):
+    """law_groups cannot tell two tables apart: each run is its own call, and the batch
+    runs (a comparison that raises never crashes it)."""
+    from flexarm.stacking import law_groups
+
+    laws = [_WithTable(table=_Incomparable()), _WithTable(table=_Incomparable())]
+    assert len(law_groups(laws)) == 2
+    plant = FlexibleJointArm(arm, LinearJoints(500.0, 1.0))
+    one = SimulationSettings(duration=0.3)
+    assert all(o.ok for o in simulate_many([Run(plant, c, path, one) for c in laws],
+                                           progress=False))
 
 
 def test_stacked_fields_are_the_broadcasts():

@@ -203,8 +203,8 @@ class InstantController(Controller):
         if len(z) == 1:  # a run's right-hand side: the one row, without a list to stack
             one = _check_instant(self, self.instant(observation_row(obs, 0), z[0]))
             return tuple(np.asarray(v, dtype=float).reshape(1, -1) for v in one)  # type: ignore[return-value]
-        rows = [self.instant(observation_row(obs, i), z[i]) for i in range(len(z))]
-        _check_instant(self, rows[0])
+        rows = [_check_instant(self, self.instant(observation_row(obs, i), z[i]))
+                for i in range(len(z))]
         return tuple(np.array([r[k] for r in rows], dtype=float).reshape(len(rows), -1)  # type: ignore[return-value]
                      for k in range(3))
 
@@ -214,7 +214,8 @@ def _check_instant(controller: Controller, out: Any) -> Any:
     if not isinstance(out, tuple) or len(out) != 3:
         raise ControllerError(
             f"controller {controller.name!r} ({type(controller).__qualname__}): instant must "
-            f"return (tau, dz, logs), with () for none, got {type(out).__name__}")
+            f"return (tau, dz, logs), with () for none, got {type(out).__name__}"
+            + (f" of {len(out)}" if isinstance(out, tuple) else ""))
     return out
 
 

@@ -119,7 +119,7 @@ class MSACController(InstantController):
         return int(getattr(self, "_task_dim", 2))
 
     def bind(self, plant: FlexibleJointArm, trajectory: Trajectory | None) -> Controller:
-        """Check K_v's size; size the gains to the arm's task (m axes)."""
+        """Check the sizes (the base's bind); size the gains to the arm's task (m axes)."""
         super().bind(plant, trajectory)
         bound = copy.copy(self)
         object.__setattr__(bound, "_task_dim", plant.arm.task.dim)

@@ -1,7 +1,7 @@
 """A small Mamdani engine with the note's exact semantics (Sec. IV-C/D, Eqs. 17-25).
 
 One evaluation runs three separated steps (the engine runs inside every right-hand side
-of the simulation, so neither implementation below loops over rules in Python):
+of the simulation, so neither implementation, :mod:`.tables`, loops over rules in Python):
 
 1. **fuzzification** -- the membership of every crisp input in each of its sets
    (Eqs. 15-16);

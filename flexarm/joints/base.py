@@ -26,7 +26,8 @@ class JointModel(Protocol):
     A joint model is a frozen dataclass whose parameters are declared on its fields
     (:mod:`flexarm.parameters`); ``name`` is its ``joints.model`` in a scenario. The closed
     loop (:mod:`flexarm.loop`) evaluates N runs at once with one object whose
-    numeric fields are stacked per run, (N, 1) for a scalar and (N, n) per joint, and the
+    quantities are stacked per run (:func:`flexarm.stacking.stacked_fields`), (N, 1) for a
+    scalar and (N, n) per joint, and the
     states (N, n): the methods must be element-wise in numpy (broadcasting, no loop over
     joints and no ``float()`` of a field) to batch. docs/joints.md has a plugin example.
     """
