@@ -13,7 +13,8 @@ from __future__ import annotations
 import copy
 import dataclasses
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,7 @@ from flexarm.controllers.base import (
     Controller,
     InstantController,
     Observation,
+    law_at,
     stack_observations,
 )
 from flexarm.errors import ControllerError
@@ -150,11 +152,13 @@ def check_stacking(controller: Controller, obs: Observation, z: np.ndarray) -> N
     tried: list[Controller] = (
         [_nudged_quantities(controller)] if dataclasses.is_dataclass(controller) else [])
     for other in [*tried, controller]:
-        alone = _quietly(lambda o=other: [  # type: ignore[misc]
-            law.law(stack_observations([row]), zz[None])
-            for law, row, zz in ((controller, rows[0], zs[0]), (o, rows[1], zs[1]))])
-        if alone is not None:
+        try:
+            with _quiet():
+                alone = [law_at(law, row, zz) for law, row, zz in
+                         ((controller, rows[0], zs[0]), (other, rows[1], zs[1]))]
             break
+        except Exception:  # noqa: BLE001 - not judged: the law cannot take these inputs alone
+            continue
     else:
         return  # the nudged instant is outside what the law takes alone: nothing to judge
     both_rows = stack_observations(rows)
@@ -166,16 +170,14 @@ def check_stacking(controller: Controller, obs: Observation, z: np.ndarray) -> N
             "such as @ or np.dot across rows); docs/controllers.md, \"A law on stacked "
             "rows\"; or write it for one instant (InstantController)")
     try:
-        with np.errstate(all="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+        with _quiet():
             both = stacked.law(both_rows, zs)
     except Exception as exc:
         raise ControllerError(f"{who}: its law on two stacked rows raised "
                               f"{type(exc).__name__}: {exc}; {rule}") from exc
     for k, what in enumerate(("torque", "state derivative", "logs")):
         for r in (0, 1):
-            if not np.array_equal(np.asarray(both[k])[r], np.asarray(alone[r][k])[0],
-                                  equal_nan=True):
+            if not np.array_equal(np.asarray(both[k])[r], alone[r][k], equal_nan=True):
                 raise ControllerError(f"{who}: on two stacked rows its law's {what} of row "
                                       f"{r} is not what that row gives alone; {rule}")
 
@@ -203,14 +205,12 @@ def _nudged_quantities(controller: Controller) -> Controller:
     return other
 
 
-def _quietly(evaluate: Callable[[], Any]) -> Any:
-    """``evaluate()`` without floating-point warnings, or None if it raises."""
-    try:
-        with np.errstate(all="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return evaluate()
-    except Exception:  # noqa: BLE001 - not judged: the law cannot take these inputs alone
-        return None
+@contextmanager
+def _quiet() -> Iterator[None]:
+    """No floating-point warnings (the check's synthetic inputs may leave a law's range)."""
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        yield
 
 
 def _equal(x: Any, y: Any) -> bool:
