@@ -26,6 +26,7 @@ from flexarm.errors import EvaluationBudgetError, FlexarmError, SimulationError
 from flexarm.integrate import STIFF_COUNT, Integration, Problem
 from flexarm.loop import Blocks, ClosedLoop, failure, sample
 from flexarm.result import SimulationResult
+from flexarm.sampled import Sampler
 from flexarm.settings import SimulationSettings, budget_message
 from flexarm.terms import TermsPass
 from flexarm.trajectory import Hold
@@ -78,13 +79,35 @@ class Prepared:
     reason: str
     duration: float
     progress: Callable[[str, float], None] | None = None
+    sampler: Sampler | None = None
+
+    def start(self) -> None:
+        """Begin the run's integration (again): its sampled-data blocks reset."""
+        if self.sampler is not None:
+            self.sampler.start(np.asarray(self.problem.cuts),
+                               self.problem.y0[self.blocks.layout.plant])
+
+    def at_cut(self, cut: int, y: np.ndarray) -> None:
+        """At cut ``cut``, in state y (changed in place): the held torque of a sampled run."""
+        if self.sampler is None:
+            return
+        lay = self.blocks.layout
+        try:
+            y[lay.held] = self.sampler.at_cut(cut, y[lay.plant])
+        except FlexarmError:
+            raise
+        except Exception as exc:  # the law's own code, at a sample
+            raise SimulationError(failure(
+                f"the controller raised {type(exc).__name__}: {exc}",
+                float(self.problem.cuts[cut]), y, self.blocks.plant)) from exc
 
 
 def _sampled(p: Prepared, t: np.ndarray, X: np.ndarray, evaluations: int,
              sampler: TermsPass | None = None) -> SimulationResult:
     """:func:`~flexarm.loop.sample` of a run, a law's error there as the run's failure."""
     try:
-        return sample(p.blocks, t, X, evaluations, sampler, progress=p.progress)
+        return sample(p.blocks, t, X, evaluations, sampler, progress=p.progress,
+                      held=None if p.sampler is None else p.sampler.record())
     except FlexarmError:
         raise
     except Exception as exc:
@@ -164,6 +187,8 @@ def integrate(members: Sequence[Prepared], done: Callable[[int, Outcome], None],
 
     rows = Integration([p.problem for p in members], loop.evaluate, fail,
                        detect_stiffness=detect_stiffness)
+    for p in members:
+        p.start()
     samplers: dict[int, TermsPass] = {}  # Pinocchio's pass for the samples, one per arm
     pieces = rows.piece.copy()
     while len(rows):
@@ -178,9 +203,14 @@ def integrate(members: Sequence[Prepared], done: Callable[[int, Outcome], None],
         for r in watch.collapsed(rows.evaluations, rows.t):
             moved.setdefault(r, f"step collapse at t = {rows.t[r]:.6g} s")
         for r in np.flatnonzero(rows.piece != pieces).tolist():
-            tick = watch.prepared[r].progress
-            if tick is not None:
-                tick("integrating", float(rows.t[r]))
+            p = watch.prepared[r]
+            if r not in failed:
+                try:
+                    p.at_cut(int(rows.piece[r]), rows.y[r])
+                except FlexarmError as exc:
+                    failed[r] = exc
+            if p.progress is not None:
+                p.progress("integrating", float(rows.t[r]))
         pieces = rows.piece.copy()
         leaving = set(failed) | set(moved) | set(finished)
         if not leaving:
@@ -271,7 +301,12 @@ def _scipy(p: Prepared, method: str, reason: str) -> SimulationResult:
 
     pieces_t, pieces_x = [], []
     x = problem.y0
-    for a, b, (low, high) in zip(cuts[:-1], cuts[1:], problem.inputs, strict=True):
+    p.start()
+    for piece, (a, b, (low, high)) in enumerate(zip(cuts[:-1], cuts[1:], problem.inputs,
+                                                    strict=True)):
+        if piece:
+            x = x.copy()
+            p.at_cut(piece, x)
         last = b == duration
         inside = samples[(samples >= a) & ((samples <= b) if last else (samples < b))]
         window[:] = [low, high]

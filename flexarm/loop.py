@@ -40,20 +40,31 @@ _SAMPLE_CHUNK = 10_000  # output samples whose stacked observation is held at on
 class Layout:
     """Named slices of the closed loop's state ``[q, q̇, q_m, q̇_m, x_m, z]``.
 
+    A sampled run's (``[control]``, :mod:`flexarm.sampled`) is ``[q, q̇, q_m, q̇_m, τ]``:
+    its controller, reference model and their states run at the samples, outside the
+    integrated loop, and the torque they give is held (ż = 0 between samples).
+
     Attributes:
         n: joints; the plant state is 4n.
         m: task coordinates; the reference model's state x_m = [p_m, v_m] is 2m.
         z_size: the controller's internal state.
+        sampled: the run's controller runs at a rate (the state holds its torque).
     """
 
     n: int
     m: int
     z_size: int
+    sampled: bool = False
 
     @property
     def size(self) -> int:
-        """Length of the state: 4n + 2m + z_size."""
-        return 4 * self.n + 2 * self.m + self.z_size
+        """Length of the state: 4n + 2m + z_size, or 5n for a sampled run."""
+        return 5 * self.n if self.sampled else 4 * self.n + 2 * self.m + self.z_size
+
+    @property
+    def held(self) -> slice:
+        """A sampled run's held motor torque τ (its controller runs outside the loop)."""
+        return slice(4 * self.n, 5 * self.n)
 
     @property
     def plant(self) -> slice:
@@ -86,6 +97,8 @@ class Blocks:
             without one).
         reference: the reference model of Eqs. (6)-(9).
         perturbations: noise, disturbances and limits, or None (the note's loop).
+        sampled: the controller runs at a rate, outside the integrated loop
+            (:mod:`flexarm.sampled`); the loop integrates the plant under its held torque.
     """
 
     plant: FlexibleJointArm
@@ -93,11 +106,13 @@ class Blocks:
     desired: Trajectory
     reference: ReferenceModel
     perturbations: BoundPerturbations | None = None
+    sampled: bool = False
 
     @property
     def layout(self) -> Layout:
         """The layout of this run's state."""
-        return Layout(self.plant.n, self.plant.arm.task.dim, self.controller.state_size)
+        return Layout(self.plant.n, self.plant.arm.task.dim, self.controller.state_size,
+                      self.sampled)
 
 
 class ClosedLoop:
@@ -124,8 +139,9 @@ class ClosedLoop:
         self.perturbations = StackedPerturbations([b.perturbations for b in self.blocks])
         #: with noise the controller's terms are at the measured state, the plant's at
         #: the true one
-        self.true_terms = (None if self.perturbations.noise is None else
-                           TermsPass(self.arms) if true_terms is None else true_terms)
+        # (a sampled run's sensors are read at the samples, outside the loop)
+        self.true_terms = (None if self.perturbations.noise is None or self.layout.sampled
+                           else TermsPass(self.arms) if true_terms is None else true_terms)
         self.joints = stack_fields([b.plant.joints for b in self.blocks])
         self.jm = np.array([b.plant.motor_inertia for b in self.blocks])
         coupling = [b.plant.coupling_terms for b in self.blocks]
@@ -204,10 +220,15 @@ class ClosedLoop:
 
         The controller sees the measurement x + n(t); the plant moves under the applied
         (saturated) torque and the external link torque, with its own link terms at the
-        true (q, q̇).
+        true (q, q̇). A sampled run's plant moves under its held torque.
         """
         lay = self.layout
         n = lay.n
+        if lay.sampled:
+            x_plant, held = X[:, : 4 * n], X[:, lay.held]
+            return np.concatenate([self.plant_derivative(
+                t, x_plant, held, self.terms(x_plant[:, :n], x_plant[:, n : 2 * n])),
+                np.zeros_like(held)], axis=1)
         x_plant, x_ref, z = lay.split(X)
         seen = self.measure(t, x_plant)
         terms = self.terms(seen[:, :n], seen[:, n : 2 * n])
@@ -221,12 +242,22 @@ class ClosedLoop:
                 f"torque {tau[r].tolist()} N·m", float(t[r]), X[r]))
         plant_terms = terms if self.true_terms is None else self.true_terms(
             x_plant[:, :n], x_plant[:, n : 2 * n])
-        perturbations = self.perturbations
-        ddq, ddqm = link_motor_accelerations(self.joints, self.jm, self.coupling, plant_terms,  # type: ignore[arg-type]
-                                             x_plant, perturbations.apply(tau),
-                                             perturbations.link_torque(t, plant_terms.J))
-        return np.concatenate([x_plant[:, n : 2 * n], ddq, x_plant[:, 3 * n :], ddqm,
+        return np.concatenate([self.plant_derivative(t, x_plant, tau, plant_terms),
                                obs.dy_ref, dz], axis=1)
+
+    def plant_derivative(self, t: np.ndarray, x_plant: np.ndarray, tau: np.ndarray,
+                         terms: Any) -> np.ndarray:
+        """ẋ_plant (N, 4n) of Eqs. (1)-(2) under the commanded torques τ (N, n).
+
+        The actuators' limits act on τ, the external link torque on the links; ``terms``
+        are the link terms at the true (q, q̇).
+        """
+        n = self.layout.n
+        perturbations = self.perturbations
+        ddq, ddqm = link_motor_accelerations(self.joints, self.jm, self.coupling, terms,  # type: ignore[arg-type]
+                                             x_plant, perturbations.apply(tau),
+                                             perturbations.link_torque(t, terms.J))
+        return np.concatenate([x_plant[:, n : 2 * n], ddq, x_plant[:, 3 * n :], ddqm], axis=1)
 
     def evaluate(self, t: np.ndarray, X: np.ndarray, safe: np.ndarray,
                  failed: dict[int, Exception]) -> np.ndarray:
@@ -287,12 +318,30 @@ def batch_key(blocks: Blocks) -> tuple[Any, ...]:
                                   and blocks.perturbations.noise is not None)
     return (type(blocks.controller), blocks.controller.state_size, plant.n,
             tuple(plant.arm.task.rows), fixed_fields(plant.joints),
-            plant.coupling_terms is None, fixed_fields(blocks.reference), noisy)
+            plant.coupling_terms is None, fixed_fields(blocks.reference), noisy, blocks.sampled)
+
+
+@dataclass(frozen=True)
+class Held:
+    """What a sampled run's controller held at the output samples (:mod:`flexarm.sampled`).
+
+    Attributes:
+        tau: the torque at the motors, before the actuators' limits (S, n) [N·m].
+        y_ref: the reference model's output of the last sample (S, 2m).
+        z: the controller's state of the last sample (S, state_size).
+        logs: the logged quantities of the last sample (S, k).
+    """
+
+    tau: np.ndarray
+    y_ref: np.ndarray
+    z: np.ndarray
+    logs: np.ndarray
 
 
 def sample(blocks: Blocks, t: np.ndarray, X: np.ndarray, evaluations: int,
            sampler: TermsPass | None = None,
-           progress: Callable[[str, float], None] | None = None) -> SimulationResult:
+           progress: Callable[[str, float], None] | None = None,
+           held: Held | None = None) -> SimulationResult:
     """The result of one run at its output samples t, from its states X (S, size).
 
     The observation of every sample is built by :meth:`ClosedLoop.observation` of the
@@ -300,7 +349,8 @@ def sample(blocks: Blocks, t: np.ndarray, X: np.ndarray, evaluations: int,
     Pinocchio sample by sample through ``sampler`` (a :class:`~flexarm.terms.TermsPass`
     of the arm, made here if not given), and handed to the controller's
     :meth:`~flexarm.controllers.base.Controller.law`, the right-hand side's one method.
-    ``progress(phase, t)`` is called after every chunk of samples.
+    A sampled run's torque, reference and controller state are what its controller
+    held there (``held``). ``progress(phase, t)`` is called after every chunk of samples.
     """
     plant, controller = blocks.plant, blocks.controller
     if sampler is None:
@@ -308,7 +358,10 @@ def sample(blocks: Blocks, t: np.ndarray, X: np.ndarray, evaluations: int,
     # only its observation is used: no Pinocchio pass of its own at the true state
     loop = ClosedLoop([blocks], terms=sampler, true_terms=sampler)
     names = controller.log_names(plant)
-    x_plant, x_ref, z = loop.layout.split(X)
+    if held is None:
+        x_plant, x_ref, z = loop.layout.split(X)
+    else:
+        x_plant, x_ref, z = X[:, : 4 * plant.n], held.y_ref, held.z
     perturbations = blocks.perturbations
     noise = perturbations.noise if perturbations is not None else None
     seen = x_plant if noise is None else x_plant + noise.sample(t)
@@ -317,20 +370,27 @@ def sample(blocks: Blocks, t: np.ndarray, X: np.ndarray, evaluations: int,
     y_parts, tau_parts, log_parts, p_parts, v_parts = [], [], [], [], []
     for start in range(0, t.size, _SAMPLE_CHUNK):
         rows = slice(start, start + _SAMPLE_CHUNK)
-        q, dq = seen[rows, :n], seen[rows, n : 2 * n]
-        # Pinocchio's kinematics alone for a law that reads no M, h (Controller.reads_dynamics)
-        terms = sampler.blocks(q, dq, kinematics=not controller.reads_dynamics)
-        obs = loop.observation(t[rows], seen[rows], x_ref[rows], terms)
-        # y_p = [p, ṗ] (Observation.y) of the true state
-        true = terms if noise is None else sampler.blocks(x_plant[rows, :n],
-                                                          x_plant[rows, n : 2 * n],
-                                                          kinematics=True)
+        if held is not None:  # the controller ran at its samples: only the path and y
+            true = sampler.blocks(x_plant[rows, :n], x_plant[rows, n : 2 * n],
+                                  kinematics=True)
+            p_d, v_d = loop.trajectory(t[rows])
+            tau_chunk, logs_chunk = held.tau[rows], held.logs[rows]
+        else:
+            q, dq = seen[rows, :n], seen[rows, n : 2 * n]
+            # Pinocchio's kinematics alone for a law that reads no M, h (reads_dynamics)
+            terms = sampler.blocks(q, dq, kinematics=not controller.reads_dynamics)
+            obs = loop.observation(t[rows], seen[rows], x_ref[rows], terms)
+            # y_p = [p, ṗ] (Observation.y) of the true state
+            true = terms if noise is None else sampler.blocks(x_plant[rows, :n],
+                                                              x_plant[rows, n : 2 * n],
+                                                              kinematics=True)
+            tau_chunk, logs_chunk = _outputs(controller, obs, z[rows], sampler)
+            p_d, v_d = obs.p_d, obs.v_d
         y_parts.append(np.hstack([true.position, true.velocity]))
-        tau_chunk, logs_chunk = _outputs(controller, obs, z[rows], sampler)
         tau_parts.append(tau_chunk)
         log_parts.append(logs_chunk)
-        p_parts.append(obs.p_d)
-        v_parts.append(obs.v_d)
+        p_parts.append(p_d)
+        v_parts.append(v_d)
         if progress is not None:
             progress("sampling", float(t[rows][-1]))
     y, tau, logs, p_d, v_d = (np.concatenate(p) for p in

@@ -24,8 +24,11 @@ Schema (every section and key optional; defaults are the note's nominal experime
     [noise]      seed, bandwidth, position_rms, velocity_rms (measurement noise)
     [disturbance] force, force_time, force_duration, torque_rms, torque_bandwidth, seed
     [actuators]  saturate, limit, knee (motor torque limits)
+    [control]    rate, delay (a sampled-data controller: zero-order hold, delay)
+    [sensors]    link_counts, motor_counts, velocity = "ideal" | "filtered", velocity_cutoff
 
-(the last three: :mod:`flexarm.disturbances`; absent, the run is the note's: exact
+([noise], [disturbance], [actuators]: :mod:`flexarm.disturbances`; [control], [sensors]:
+:mod:`flexarm.sampling`; absent, the run is the note's: a continuous law on exact
 measurements, no disturbance, no limits)
 """
 
@@ -273,6 +276,7 @@ class Scenario:
             reference=self.build_reference(),
             progress=progress,
             **self.perturbations(),
+            **self.sampling(),
         )
         return result, evaluate(result, trajectory)
 
@@ -281,12 +285,35 @@ class Scenario:
 
         Each from its section, or None where the section is absent (the note's run).
         """
+        return self._optional("noise", "disturbance", "actuators")
+
+    def _optional(self, *sections: str) -> dict[str, Any]:
+        """The components of optional sections, None for those absent."""
         out: dict[str, Any] = {}
-        for name in ("noise", "disturbance", "actuators"):
+        for name in sections:
             try:
                 out[name] = self._component(name) if name in self.data else None
             except FlexarmError as exc:
                 raise ScenarioError(f"{self._where}: [{name}]: {exc}") from exc
+        return out
+
+    def sampling(self) -> dict[str, Any]:
+        """``control`` and ``sensors`` for :func:`flexarm.simulate.simulate`.
+
+        Each from its section, or None where absent (the note's continuous law).
+
+        Raises:
+            ScenarioError: a bad key, or a velocity cutoff at or above the Nyquist rate.
+        """
+        out = self._optional("control", "sensors")
+        if out["sensors"] is not None:
+            if out["control"] is None:
+                raise ScenarioError(f"{self._where}: [sensors] needs [control]: the sensors "
+                                    f"are read at the control rate (control.rate)")
+            try:
+                out["sensors"].check_rate(out["control"])
+            except FlexarmError as exc:
+                raise ScenarioError(f"{self._where}: {exc}") from exc
         return out
 
     def simulation_settings(self) -> SimulationSettings:

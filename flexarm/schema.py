@@ -1,7 +1,8 @@
 """The scenario schema: every section's keys, their kinds and ranges, and the checks.
 
 :class:`~flexarm.scenario.Scenario` validates its data here when made; the component
-sections ([joints], [controller], [reference], [noise], [disturbance], [actuators]) take
+sections ([joints], [controller], [reference], [noise], [disturbance], [actuators],
+[control], [sensors]) take
 the parameters their classes declare (:mod:`flexarm.parameters`), looked up in the
 registries by ``joints.model`` and ``controller.kind``.
 """
@@ -18,6 +19,7 @@ from flexarm.ik import ELBOWS
 from flexarm.joints import JOINT_MODELS
 from flexarm.parameters import Bound, Kind, Parameter, check_value, parameters
 from flexarm.reference import ReferenceModel
+from flexarm.sampling import Control, Sensors
 from flexarm.settings import METHODS
 from flexarm.urdf.edit import EDITABLE_FIELDS
 
@@ -57,6 +59,8 @@ SECTIONS: dict[str, dict[str, tuple[str, str, str]]] = {
     "noise": {},
     "disturbance": {},
     "actuators": {},
+    "control": {},
+    "sensors": {},
     "simulation": {
         "duration": ("number", "positive", "s"),
         "rtol": ("number", "positive", ""),
@@ -77,7 +81,8 @@ SELECTORS = {"joints": ("model", "linear", JOINT_MODELS),
               "controller": ("kind", "fuzzy", CONTROLLERS)}
 #: The component sections of one class each (no selector key): section -> class.
 SINGLE_SECTIONS: dict[str, type] = {"reference": ReferenceModel, "noise": SensorNoise,
-                            "disturbance": Disturbance, "actuators": Actuators}
+                                   "disturbance": Disturbance, "actuators": Actuators,
+                                   "control": Control, "sensors": Sensors}
 #: Every section whose keys a component declares.
 COMPONENT_SECTIONS = ("joints", "controller", *SINGLE_SECTIONS)
 _KIND_TEXT = {

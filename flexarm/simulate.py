@@ -23,12 +23,17 @@ from typing import Any
 
 import numpy as np
 
-from flexarm.controllers.base import Controller, check_contract, observation_row
-from flexarm.disturbances import Actuators, Disturbance, SensorNoise, bind_perturbations
+from flexarm.controllers.base import Controller, bound, first_state, observation_row
+from flexarm.disturbances import (
+    Actuators,
+    BoundPerturbations,
+    Disturbance,
+    SensorNoise,
+    bind_perturbations,
+)
 from flexarm.drive import Outcome, Prepared, alone, integrate
 from flexarm.errors import (
     ControllerError,
-    FlexarmError,
     SimulationError,
     SimulationSettingsError,
 )
@@ -38,6 +43,9 @@ from flexarm.loop import Blocks, ClosedLoop
 from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
 from flexarm.result import SimulationResult
+from flexarm.runtime import ControllerRuntime
+from flexarm.sampled import Sampler
+from flexarm.sampling import Control, Sensors
 from flexarm.settings import SimulationSettings
 from flexarm.stacking import check_stacking
 from flexarm.trajectory import Hold, Trajectory, separated
@@ -62,6 +70,9 @@ class Run:
         noise: measurement noise the controller sees.
         disturbance: external force and torque on the links (its switches are breakpoints).
         actuators: motor torque limits.
+        control: the control rate and delay (:mod:`flexarm.sampling`); None: the note's
+            continuous law.
+        sensors: encoders and the velocity estimate (needs ``control``); None: exact.
     """
 
     plant: FlexibleJointArm
@@ -76,6 +87,8 @@ class Run:
     noise: SensorNoise | None = None
     disturbance: Disturbance | None = None
     actuators: Actuators | None = None
+    control: Control | None = None
+    sensors: Sensors | None = None
 
 
 def simulate(
@@ -92,6 +105,8 @@ def simulate(
     noise: SensorNoise | None = None,
     disturbance: Disturbance | None = None,
     actuators: Actuators | None = None,
+    control: Control | None = None,
+    sensors: Sensors | None = None,
     progress: Callable[[str, float, float], None] | None | bool = None,
     **changes: Any,
 ) -> SimulationResult:
@@ -111,6 +126,9 @@ def simulate(
         noise: measurement noise the controller sees.
         disturbance: external force and torque on the links.
         actuators: motor torque limits.
+        control: a control rate and delay: the law runs at the samples, its torque held
+            (:mod:`flexarm.sampled`); None: the note's continuous law.
+        sensors: encoders and the velocity estimate of a run with ``control``.
         progress: called as ``progress(phase, t, duration)`` with the simulated time
             reached [s]: phase ``"integrating"`` at every breakpoint and every 10 000
             right-hand-side evaluations, then ``"sampling"`` after every 10 000 output
@@ -145,7 +163,7 @@ def simulate(
                 f"are {', '.join(f.name for f in dataclasses.fields(settings))}")
         settings = replace(settings, **changes)
     run = Run(plant, controller, trajectory, settings, q0, dq0, qm0, dqm0, reference, noise,
-              disturbance, actuators)
+              disturbance, actuators, control, sensors)
     prepared = prepare(run, progress=progress)
     outcomes: list[Outcome] = []
     if prepared.method == "RK45":
@@ -195,15 +213,17 @@ def prepare(run: Run, reachable: Callable[..., object] = check_reachable,
         _loaded(plant, q_start) if run.qm0 is None else _initial(run.qm0, n, "qm0"),
         _or_zeros(_initial(run.dqm0, n, "dqm0"), n),
     ])
-    try:  # the law's own code, before any integration: a plugin's error names the law
-        controller = run.controller.bind(plant, trajectory)
-    except FlexarmError:
-        raise
-    except Exception as exc:
-        raise ControllerError(_raised(run.controller, "bind", exc)) from exc
+    perturbations = bind_perturbations(plant.arm, run.noise, run.disturbance, run.actuators)
+    if run.control is not None:
+        return _prepare_sampled(run, x0_plant, duration, samples, reference, perturbations,
+                                progress)
+    if run.sensors is not None:
+        raise SimulationSettingsError(
+            "[sensors] needs [control]: the sensors are read at the control rate (give "
+            "control = Control(rate=...), or a [control] section)")
+    controller = bound(run.controller, plant, trajectory)
     method = settings.method or controller.integration_method
     reason = "controller" if settings.method is None else "run"
-    perturbations = bind_perturbations(plant.arm, run.noise, run.disturbance, run.actuators)
     blocks = Blocks(plant, controller, desired, reference, perturbations)
     loop = ClosedLoop([blocks])
     t0 = np.zeros(1)
@@ -211,20 +231,49 @@ def prepare(run: Run, reachable: Callable[..., object] = check_reachable,
     obs0 = observation_row(loop.observation(
         t0, seen, reference.initial_state(desired(0.0)[0])[None],
         loop.terms(seen[:, :n], seen[:, n : 2 * n])), 0)
-    try:
-        z0 = controller.initial_state(obs0)
-        check_contract(controller, plant, obs0, z0)
-        check_stacking(controller, obs0, z0)
-    except FlexarmError:
-        raise
-    except Exception as exc:
-        raise ControllerError(_raised(controller, "its first evaluation", exc)) from exc
+    z0 = first_state(controller, plant, obs0, check_stacking)
     x0 = np.concatenate([x0_plant, obs0.y_ref, z0])
     switches = desired.breakpoints + (perturbations.breakpoints if perturbations else ())
     cuts, inputs = _pieces(switches, duration)
     problem = Problem(x0, cuts, inputs, samples, settings.rtol, settings.atol)
-    tick = None if progress is None else (lambda phase, t: progress(phase, t, duration))
-    return Prepared(settings, blocks, problem, method, reason, duration, tick)
+    return Prepared(settings, blocks, problem, method, reason, duration, _tick(progress, duration))
+
+
+def _prepare_sampled(run: Run, x0_plant: np.ndarray, duration: float, samples: np.ndarray,
+                     reference: ReferenceModel, perturbations: BoundPerturbations | None,
+                     progress: Callable[[str, float, float], None] | None) -> Prepared:
+    """:func:`prepare`'s end for a run with a control rate (:mod:`flexarm.sampled`).
+
+    The plant is integrated by RK45 unless ``settings.method`` says otherwise (the law's
+    ``integration_method`` is for its continuous loop; between samples the plant moves
+    under a held torque).
+    """
+    control, sensors, settings = run.control, run.sensors or Sensors(), run.settings
+    assert control is not None
+    if not control.delay < duration:
+        raise SimulationSettingsError(
+            f"control.delay must be shorter than the run ({duration:g} s), got "
+            f"{control.delay:g} s")
+    runtime = ControllerRuntime(run.plant, run.controller, run.trajectory, reference,
+                                control, sensors)
+    sampler = Sampler(runtime, control, sensors, perturbations, duration, samples)
+    switches = (run.trajectory.breakpoints if run.trajectory is not None else ()) + (
+        perturbations.breakpoints if perturbations else ())
+    cuts, inputs = _pieces(switches + sampler.switches(), duration)
+    held = sampler.start(np.asarray(cuts), x0_plant)
+    assert runtime.desired is not None  # set by start's reset
+    blocks = Blocks(run.plant, runtime.controller, runtime.desired, reference, perturbations,
+                    sampled=True)
+    problem = Problem(np.concatenate([x0_plant, held]), cuts, inputs, samples, settings.rtol,
+                      settings.atol)
+    method, reason = (settings.method, "run") if settings.method else ("RK45", "sampled")
+    return Prepared(settings, blocks, problem, method, reason, duration,
+                    _tick(progress, duration), sampler)
+
+
+def _tick(progress: Callable[[str, float, float], None] | None, duration: float
+          ) -> Callable[[str, float], None] | None:
+    return None if progress is None else (lambda phase, t: progress(phase, t, duration))
 
 
 def _check_types(run: Run) -> None:
@@ -240,11 +289,6 @@ def _check_types(run: Run) -> None:
         raise SimulationSettingsError(
             "the run's trajectory is a SimulationSettings: the settings come fourth "
             "(simulate(plant, controller, trajectory, settings)) or as settings=...")
-
-
-def _raised(controller: Controller, where: str, exc: Exception) -> str:
-    return (f"controller {controller.name!r} ({type(controller).__qualname__}) raised "
-            f"{type(exc).__name__} in {where}: {exc}")
 
 
 def _pieces(switches: tuple[float, ...], duration: float

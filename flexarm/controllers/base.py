@@ -19,14 +19,14 @@ the slow term, ``kv`` for the fast term's damping K_v (q̇ − q̇_m).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from flexarm.arm import ArmTerms
-from flexarm.errors import ControllerError
+from flexarm.errors import ControllerError, FlexarmError
 from flexarm.parameters import check_parameters, check_sizes
 from flexarm.registry import Registry
 
@@ -224,6 +224,42 @@ def _check_instant(controller: Controller, out: Any) -> Any:
 #: ``flexarm.controllers`` (:mod:`flexarm.registry`).
 CONTROLLERS: Registry[type[Controller]] = Registry(
     "flexarm.controllers", "controller", ControllerError, base=Controller)
+
+
+def bound(controller: Controller, plant: FlexibleJointArm,
+          trajectory: Trajectory | None) -> Controller:
+    """``controller.bind(plant, trajectory)``; an error of a plugin's own code names the law."""
+    try:
+        return controller.bind(plant, trajectory)
+    except FlexarmError:
+        raise
+    except Exception as exc:
+        raise raised(controller, "bind", exc) from exc
+
+
+def raised(controller: Controller, where: str, exc: Exception) -> ControllerError:
+    """The error of a law's code that raised ``exc`` in ``where`` (the law named)."""
+    return ControllerError(f"controller {controller.name!r} ({type(controller).__qualname__}) "
+                           f"raised {type(exc).__name__} in {where}: {exc}")
+
+
+def first_state(controller: Controller, plant: FlexibleJointArm, obs: Observation,
+                *checks: Callable[[Controller, Observation, np.ndarray], None]) -> np.ndarray:
+    """z(0) of a bound controller at its first instant ``obs``, its contract checked.
+
+    :func:`check_contract`, then each of ``checks(controller, obs, z0)``; an error of the
+    law's own code there names the law.
+    """
+    try:
+        z0 = controller.initial_state(obs)
+        check_contract(controller, plant, obs, z0)
+        for check in checks:
+            check(controller, obs, z0)
+    except FlexarmError:
+        raise
+    except Exception as exc:
+        raise raised(controller, "its first evaluation", exc) from exc
+    return np.asarray(z0, dtype=float)
 
 
 def law_at(controller: Controller, obs: Observation, z: np.ndarray) -> tuple[np.ndarray, ...]:

@@ -132,7 +132,7 @@ def execute_runs(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
                 trajectory = trajectories[path_key]
                 run = Run(plant, scenario.build_controller(), trajectory,
                           scenario.simulation_settings(), reference=scenario.build_reference(),
-                          **scenario.perturbations())
+                          **scenario.perturbations(), **scenario.sampling())
                 runs.append((i, run, trajectory))
             except FlexarmError as exc:
                 outs[i]["error"] = f"{type(exc).__name__}: {exc}"

@@ -1,0 +1,127 @@
+"""The sampled-data loop of a run with ``[control]``: sensors → runtime → delay → hold.
+
+At every sample t_k = k T the sensors read the plant (the state plus ``[noise]``, the
+positions through the encoders, :func:`~flexarm.sampling.quantise`), the controller
+steps (:meth:`flexarm.runtime.ControllerRuntime.step`, the one implementation a real arm
+would run) and its torque τ_k reaches the motors at t_k + d, where it is held until
+τ_{k+1} arrives. Before τ_0 arrives the motors get no torque.
+
+The plant is integrated with adaptive steps in between, like any run: the samples and
+the arrivals are breakpoints of the integration (cuts, :func:`flexarm.simulate.prepare`),
+and at each cut :meth:`Sampler.at_cut` gives the held torque of the next piece, which
+the integrated state carries (:class:`flexarm.loop.Layout`, ``sampled``). The held
+values at the output samples are recorded on the way (:class:`flexarm.loop.Held`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexarm.disturbances import BoundPerturbations
+from flexarm.loop import Held
+from flexarm.runtime import ControllerRuntime
+from flexarm.sampling import Control, Sensors, quantise
+from flexarm.trajectory import MIN_PIECE_ULPS
+
+
+class Sampler:
+    """The samples, sensors, delay line and hold of one run (module docstring).
+
+    Args:
+        runtime: the run's controller, stepped at the samples.
+        control: its rate and delay.
+        sensors: the encoders (the velocity estimate is the runtime's).
+        perturbations: the run's noise (and limits, for the record), or None.
+        duration: the run's length [s]; samples within 16 ulps of it are not taken.
+        samples: the output sample times (S,) [s].
+    """
+
+    def __init__(self, runtime: ControllerRuntime, control: Control, sensors: Sensors,
+                 perturbations: BoundPerturbations | None, duration: float,
+                 samples: np.ndarray) -> None:
+        self.runtime = runtime
+        self.n = runtime.plant.n
+        self.perturbations = perturbations
+        self.steps = sensors.encoders(self.n)
+        period = control.period
+        count = int(np.ceil(duration / period)) + 1
+        times = np.arange(count) * period
+        #: t_k [s]: the samples, and a_k = t_k + d [s]: their torques' arrivals
+        # (separated from the end, flexarm.trajectory.separated, for all at once)
+        self.times = times[duration - times > MIN_PIECE_ULPS * np.spacing(duration)]
+        arrivals = self.times + control.delay
+        self.arrivals = arrivals[arrivals < duration]
+        self.samples = samples
+        # the output samples each step's values and each arrival's torque hold over
+        self._step_from = np.searchsorted(samples, self.times)
+        self._arrival_from = np.searchsorted(samples, self.arrivals)
+
+    def switches(self) -> tuple[float, ...]:
+        """The times the held torque or the controller's state can change [s]."""
+        return tuple(np.concatenate([self.times[1:], self.arrivals]).tolist())
+
+    def start(self, cuts: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """Begin (again) at t = 0 in the plant state x0 (4n,); the held torque of piece 0.
+
+        ``cuts`` are the run's integration cuts: each sample and arrival belongs to the
+        nearest (a time merged into a neighbour by :func:`flexarm.simulate.prepare`'s
+        cuts belongs to it).
+        """
+        self._sample_cut = _nearest(cuts, self.times)
+        self._arrival_cut = _nearest(cuts, self.arrivals)
+        size = self.samples.size
+        rt = self.runtime
+        self.held = np.zeros(self.n)
+        self._commands: list[np.ndarray] = []
+        self._next_sample = self._next_arrival = 0
+        self._record = Held(np.zeros((size, self.n)),
+                            np.zeros((size, 2 * rt.plant.arm.task.dim)),
+                            np.zeros((size, rt.controller.state_size)),
+                            np.zeros((size, len(rt.controller.log_names(rt.plant)))))
+        seen = self.measure(0.0, x0)
+        n = self.n
+        rt.reset(seen[:n], seen[2 * n : 3 * n], seen[n : 2 * n], seen[3 * n :])
+        return self.at_cut(0, x0)
+
+    def measure(self, t: float, x_plant: np.ndarray) -> np.ndarray:
+        """What the sensors give at t: x + n(t), the positions through the encoders."""
+        seen = x_plant if self.perturbations is None else self.perturbations.measure(t, x_plant)
+        return quantise(seen, self.steps)
+
+    def at_cut(self, cut: int, x_plant: np.ndarray) -> np.ndarray:
+        """At cut ``cut`` in plant state x (4n,): step the samples there, deliver arrivals.
+
+        Returns the torque held over the next piece (n,).
+        """
+        record, rt = self._record, self.runtime
+        k = self._next_sample
+        while k < self.times.size and self._sample_cut[k] == cut:
+            t = float(self.times[k])
+            self._commands.append(rt.step(t, self.measure(t, x_plant)))
+            rows = slice(self._step_from[k], self._until(self._step_from, k))
+            record.y_ref[rows] = rt.observation.y_ref[0]  # type: ignore[union-attr]
+            record.z[rows] = rt.z
+            record.logs[rows] = rt.logs
+            k += 1
+        self._next_sample = k
+        j = self._next_arrival
+        while j < self.arrivals.size and self._arrival_cut[j] == cut:
+            self.held = self._commands[j]
+            record.tau[self._arrival_from[j] : self._until(self._arrival_from, j)] = self.held
+            j += 1
+        self._next_arrival = j
+        return self.held
+
+    def _until(self, starts: np.ndarray, k: int) -> int:
+        return int(starts[k + 1]) if k + 1 < starts.size else self.samples.size
+
+    def record(self) -> Held:
+        """The held values at the output samples (complete once the run is done)."""
+        return self._record
+
+
+def _nearest(cuts: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """The index of the nearest cut of each time (sorted cuts, the earlier on a tie)."""
+    right = np.clip(np.searchsorted(cuts, times), 1, cuts.size - 1)
+    left = right - 1
+    return np.where(times - cuts[left] <= cuts[right] - times, left, right)
