@@ -22,11 +22,11 @@ from typing import Any
 import numpy as np
 
 from flexarm.arm import Arm
-from flexarm.drive import STIFF_METHOD, Outcome, Prepared, alone, integrate
+from flexarm.drive import STIFF_METHOD, Outcome, Prepared, integrate
 from flexarm.errors import FlexarmError, SimulationError
 from flexarm.ik import check_reachable
 from flexarm.loop import batch_key
-from flexarm.simulate import Run, prepare
+from flexarm.simulate import Run, prepare, separately
 from flexarm.stacking import same_trajectory
 from flexarm.trajectory import Trajectory
 
@@ -88,7 +88,7 @@ def simulate_many(
             done(i, Outcome(None, error, str(method), False, "setup"))
             continue
         if prepared.method != "RK45":
-            done(i, alone(prepared, prepared.method, prepared.reason))
+            done(i, separately(prepared))
             continue
         key = (*batch_key(prepared.blocks), prepared.problem.y0.size)
         groups.setdefault(key, []).append((i, prepared))

@@ -250,6 +250,32 @@ def integrate(members: Sequence[Prepared], done: Callable[[int, Outcome], None],
         rows.keep(mask, loop.evaluate)
 
 
+def advance(p: Prepared, loop: ClosedLoop, y: np.ndarray, cut: int) -> np.ndarray:
+    """The state at the end of piece ``cut`` of a run, from y at its start, by RK45.
+
+    The piece alone, as :func:`integrate` integrates it inside the whole run (the
+    integrator restarts at every cut, so it gives the same bits): for stepping a run
+    piece by piece (:mod:`flexarm.gym`). ``loop`` is the run's own
+    (``ClosedLoop([p.blocks])``).
+
+    Raises:
+        SimulationError: the piece diverged or its step collapsed below 10 ulp of t.
+    """
+    problem = p.problem
+    piece = Problem(y, problem.cuts[cut : cut + 2], [problem.inputs[cut]], np.empty(0),
+                    problem.rtol, problem.atol)
+    rows = Integration([piece], loop.evaluate,
+                       lambda r, what, t, x: SimulationError(loop.failure(r, what, t, x)),
+                       detect_stiffness=False)
+    while True:
+        failed: dict[int, Exception] = {}
+        finished = rows.attempt(failed)
+        if failed:
+            raise failed[0]
+        if finished:
+            return rows.y[0].copy()
+
+
 def alone(p: Prepared, method: str, reason: str) -> Outcome:
     """The run integrated from the start by scipy's ``solve_ivp`` with ``method``.
 

@@ -160,7 +160,7 @@ class Integration:
         self._p = tableau.p.T.reshape(tableau.p.shape[1], -1, 1, 1)
         self.detect_stiffness = detect_stiffness
         rows = len(self.problems)
-        self.t = np.zeros(rows)
+        self.t = np.array([p.cuts[0] for p in self.problems], dtype=float)  # each its start
         self.y = np.array([p.y0 for p in self.problems])
         self.f = np.zeros_like(self.y)
         self.h_abs = np.zeros(rows)

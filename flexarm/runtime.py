@@ -109,7 +109,8 @@ class ControllerRuntime:
         self._x_ref, self._z = x_ref, self.z[None].copy()
         self._positions = np.concatenate([parts[0], parts[2]])
         self._velocity = np.zeros(2 * n)
-        self.observation, self.logs = stacked, np.zeros(0)
+        self.observation = stacked
+        self.logs = np.zeros(len(self.controller.log_names(self.plant)))
 
     def step(self, t: float, measurement: np.ndarray) -> np.ndarray:
         """The motor torque τ_k [N·m] (n,) for the measurement at t_k [s].

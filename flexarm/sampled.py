@@ -15,6 +15,8 @@ values at the output samples are recorded on the way (:class:`flexarm.loop.Held`
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from flexarm.disturbances import BoundPerturbations
@@ -52,6 +54,9 @@ class Sampler:
         arrivals = self.times + control.delay
         self.arrivals = arrivals[arrivals < duration]
         self.samples = samples
+        #: what turns a measurement into the command: the runtime's step; a learning
+        #: agent's residual or torque goes here (:mod:`flexarm.gym`)
+        self.command: Callable[[float, np.ndarray], np.ndarray] = runtime.step
         # the output samples each step's values and each arrival's torque hold over
         self._step_from = np.searchsorted(samples, self.times)
         self._arrival_from = np.searchsorted(samples, self.arrivals)
@@ -63,6 +68,14 @@ class Sampler:
     def start(self, cuts: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """Begin (again) at t = 0 in the plant state x0 (4n,); the held torque of piece 0.
 
+        :meth:`reset`, then the events of the first cut (:meth:`at_cut`).
+        """
+        self.reset(cuts, x0)
+        return self.at_cut(0, x0)
+
+    def reset(self, cuts: np.ndarray, x0: np.ndarray) -> None:
+        """Back to t = 0 in the plant state x0 (4n,), the runtime reset, no sample taken.
+
         ``cuts`` are the run's integration cuts: each sample and arrival belongs to the
         nearest (a time merged into a neighbour by :func:`flexarm.simulate.prepare`'s
         cuts belongs to it).
@@ -71,7 +84,7 @@ class Sampler:
         self._arrival_cut = _nearest(cuts, self.arrivals)
         size = self.samples.size
         rt = self.runtime
-        self.held = np.zeros(self.n)
+        self.held = self.last_command = np.zeros(self.n)
         self._commands: list[np.ndarray] = []
         self._next_sample = self._next_arrival = 0
         self._record = Held(np.zeros((size, self.n)),
@@ -81,7 +94,6 @@ class Sampler:
         seen = self.measure(0.0, x0)
         n = self.n
         rt.reset(seen[:n], seen[2 * n : 3 * n], seen[n : 2 * n], seen[3 * n :])
-        return self.at_cut(0, x0)
 
     def measure(self, t: float, x_plant: np.ndarray) -> np.ndarray:
         """What the sensors give at t: x + n(t), the positions through the encoders."""
@@ -97,7 +109,8 @@ class Sampler:
         k = self._next_sample
         while k < self.times.size and self._sample_cut[k] == cut:
             t = float(self.times[k])
-            self._commands.append(rt.step(t, self.measure(t, x_plant)))
+            self.last_command = self.command(t, self.measure(t, x_plant))
+            self._commands.append(self.last_command)
             rows = slice(self._step_from[k], self._until(self._step_from, k))
             record.y_ref[rows] = rt.observation.y_ref[0]  # type: ignore[union-attr]
             record.z[rows] = rt.z
@@ -111,6 +124,10 @@ class Sampler:
             j += 1
         self._next_arrival = j
         return self.held
+
+    def sample_cut(self, k: int) -> int:
+        """The cut at which sample k is taken."""
+        return int(self._sample_cut[k])
 
     def _until(self, starts: np.ndarray, k: int) -> int:
         return int(starts[k + 1]) if k + 1 < starts.size else self.samples.size

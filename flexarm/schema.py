@@ -20,7 +20,7 @@ from flexarm.joints import JOINT_MODELS
 from flexarm.parameters import Bound, Kind, Parameter, check_value, parameters
 from flexarm.reference import ReferenceModel
 from flexarm.sampling import Control, Sensors
-from flexarm.settings import METHODS
+from flexarm.settings import ENGINES, METHODS
 from flexarm.urdf.edit import EDITABLE_FIELDS
 
 TRAJECTORIES = ("square", "circle")
@@ -71,6 +71,7 @@ SECTIONS: dict[str, dict[str, tuple[str, str, str]]] = {
         "max_evaluations": ("count", "positive", ""),
         "singularity_margin": ("number", "nonnegative", "1/rad"),
         "elbow": ("str", "", ""),
+        "engine": ("str", "", ""),
     },
 }
 #: The numeric keys each trajectory kind reads (build_trajectory ignores the others).
@@ -274,6 +275,7 @@ def _check_choices(data: Mapping[str, Any], where: str) -> None:
         ("trajectory", "kind", TRAJECTORIES),
         ("simulation", "method", METHODS),
         ("simulation", "elbow", tuple(ELBOWS)),
+        ("simulation", "engine", ENGINES),
     ):
         value = data.get(section, {}).get(key)
         if value is not None and value not in choices:

@@ -20,6 +20,9 @@ from flexarm.ik import ELBOWS, SINGULARITY_MARGIN
 #: The integration methods: Dormand–Prince 5(4) (``"RK45"``, flexarm's batched
 #: integrator, :mod:`flexarm.integrate`) and the others of scipy's ``solve_ivp``.
 METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+#: The engines a run can be simulated by: flexarm's own (:mod:`flexarm.drive`) and
+#: MuJoCo (:mod:`flexarm.mujoco`, the optional extra ``mujoco``).
+ENGINES = ("flexarm", "mujoco")
 #: The most output samples of one run (docs/simulation.md has the memory per sample).
 MAX_SAMPLES = 1_000_000
 _SMALLEST_NORMAL = float(np.finfo(float).tiny)
@@ -44,6 +47,8 @@ class SimulationSettings:
         elbow: the branch of the default start, ``"positive"`` or ``"negative"``.
         max_evaluations: a budget of right-hand-side evaluations (an integer >= 1; a
             float of integral value, TOML's ``2e5``, is taken as that integer), or None.
+        engine: ``"flexarm"``, or ``"mujoco"``: the plant written as MJCF and stepped by
+            MuJoCo, the controller at its rate (:mod:`flexarm.mujoco`).
 
     Raises:
         SimulationSettingsError: a value out of its range (the field and what is allowed).
@@ -58,6 +63,7 @@ class SimulationSettings:
     singularity_margin: float = SINGULARITY_MARGIN
     elbow: str = "positive"
     max_evaluations: int | None = None
+    engine: str = "flexarm"
 
     def __post_init__(self) -> None:
         for name, unit in (("rtol", ""), ("atol", ""), ("sample_rate", " Hz"),
@@ -80,6 +86,9 @@ class SimulationSettings:
         if self.method is not None and self.method not in METHODS:
             raise SimulationSettingsError(
                 f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.engine not in ENGINES:
+            raise SimulationSettingsError(
+                f"engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
         if self.elbow not in ELBOWS:
             raise SimulationSettingsError(
                 f"elbow must be one of {', '.join(ELBOWS)}, got {self.elbow!r}")

@@ -40,6 +40,7 @@ from flexarm.errors import (
 from flexarm.ik import check_reachable, default_seed, solve_ik
 from flexarm.integrate import Problem
 from flexarm.loop import Blocks, ClosedLoop
+from flexarm.mujoco import check_plant, run_mujoco
 from flexarm.plant import FlexibleJointArm
 from flexarm.reference import ReferenceModel
 from flexarm.result import SimulationResult
@@ -169,12 +170,19 @@ def simulate(
     if prepared.method == "RK45":
         integrate([prepared], lambda _, outcome: outcomes.append(outcome))
     else:
-        outcomes.append(alone(prepared, prepared.method, prepared.reason))
+        outcomes.append(separately(prepared))
     outcome = outcomes[0]
     if outcome.error is not None:
         raise outcome.error
     assert outcome.result is not None
     return outcome.result
+
+
+def separately(p: Prepared) -> Outcome:
+    """A prepared run integrated on its own: by MuJoCo (``settings.engine``), else scipy."""
+    if p.settings.engine == "mujoco":
+        return run_mujoco(p)
+    return alone(p, p.method, p.reason)
 
 
 def prepare(run: Run, reachable: Callable[..., object] = check_reachable,
@@ -214,7 +222,7 @@ def prepare(run: Run, reachable: Callable[..., object] = check_reachable,
         _or_zeros(_initial(run.dqm0, n, "dqm0"), n),
     ])
     perturbations = bind_perturbations(plant.arm, run.noise, run.disturbance, run.actuators)
-    if run.control is not None:
+    if run.control is not None or settings.engine == "mujoco":
         return _prepare_sampled(run, x0_plant, duration, samples, reference, perturbations,
                                 progress)
     if run.sensors is not None:
@@ -248,8 +256,13 @@ def _prepare_sampled(run: Run, x0_plant: np.ndarray, duration: float, samples: n
     ``integration_method`` is for its continuous loop; between samples the plant moves
     under a held torque).
     """
-    control, sensors, settings = run.control, run.sensors or Sensors(), run.settings
-    assert control is not None
+    control, sensors, settings = run.control or Control(), run.sensors or Sensors(), run.settings
+    if settings.engine == "mujoco":
+        check_plant(run.plant)
+        if run.disturbance is not None:
+            raise SimulationSettingsError(
+                'simulation.engine = "mujoco" runs without [disturbance] (its link-side '
+                "forces are flexarm's; remove the section or use engine = \"flexarm\")")
     if not control.delay < duration:
         raise SimulationSettingsError(
             f"control.delay must be shorter than the run ({duration:g} s), got "
@@ -266,7 +279,9 @@ def _prepare_sampled(run: Run, x0_plant: np.ndarray, duration: float, samples: n
                     sampled=True)
     problem = Problem(np.concatenate([x0_plant, held]), cuts, inputs, samples, settings.rtol,
                       settings.atol)
-    method, reason = (settings.method, "run") if settings.method else ("RK45", "sampled")
+    method, reason = ((settings.method, "run") if settings.method else ("RK45", "sampled"))
+    if settings.engine == "mujoco":
+        method, reason = "MuJoCo RK4", "engine"
     return Prepared(settings, blocks, problem, method, reason, duration,
                     _tick(progress, duration), sampler)
 

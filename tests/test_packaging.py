@@ -88,7 +88,7 @@ def test_wheel_and_sdist_hold_the_run_time_data(dist):
     assert {"pin", "yourdfpy", "numpy", "scipy", "meshcat", "matplotlib", "tqdm", "numba",
             "dask"} <= core, core
     extras = set(re.findall(r"^Provides-Extra: (\S+)$", metadata, re.M))
-    assert extras == {"examples", "bench", "docs", "test"}, extras
+    assert extras == {"examples", "bench", "docs", "mujoco", "gym", "test"}, extras
 
 
 def _readme_blocks(kind):

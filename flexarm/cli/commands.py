@@ -47,6 +47,7 @@ from flexarm.errors import (
     Terminated,
 )
 from flexarm.scenario import Scenario, builtin_names, load_scenario
+from flexarm.settings import ENGINES
 
 if TYPE_CHECKING:
     from flexarm.arm import Arm
@@ -279,6 +280,10 @@ def _run_options(parser: argparse.ArgumentParser) -> None:
         metavar="HZ",
         help="output samples per simulated second (default: 100; fewer for long runs)",
     )
+    parser.add_argument(
+        "--engine", choices=ENGINES,
+        help="flexarm (default) or mujoco: the plant stepped by MuJoCo, the controller at "
+             "[control]'s rate (the extra flexarm[mujoco])")
 
 
 def _positive(text: str) -> float:
@@ -315,7 +320,7 @@ def _scenario(args: argparse.Namespace) -> Scenario:
         scenario = scenario.with_controller(args.controller)
     return scenario.with_values(
         "simulation", duration=args.duration, rtol=args.rtol, atol=args.atol,
-        sample_rate=args.sample_rate,
+        sample_rate=args.sample_rate, engine=args.engine,
     )
 
 
