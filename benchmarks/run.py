@@ -14,7 +14,10 @@
    sweep's runs (20 s each) one at a time and in batches on one core, a run in a batch
    against the same run alone and against a tight run; without --quick, the whole
    ``flexarm simulate`` and a perturbed ``flexarm sweep`` command, back to back with the
-   code of their baselines (a ``git archive`` of SIMULATE_BASELINE, PERTURBED_BASELINE).
+   code of their baselines (a ``git archive`` of SIMULATE_BASELINE, PERTURBED_BASELINE);
+8. controllers at a rate (docs/sampled.md): one ``ControllerRuntime.step`` of each shipped
+   law (what a real 1 kHz loop in Python pays), and the wall time per simulated second of
+   the nominal fuzzy run at 1 kHz and 8 kHz on flexarm's engine and on MuJoCo.
 
 Prints ratios and never asserts a time (the machine is shared; the load average is
 recorded beside the numbers)::
@@ -439,6 +442,38 @@ def bench_commands() -> dict[str, Any]:
     return numbers
 
 
+def bench_runtime(quick: bool) -> dict[str, Any]:
+    """µs per ``ControllerRuntime.step`` of each shipped law; s per simulated s at a rate."""
+    from flexarm.runtime import ControllerRuntime
+    from flexarm.scenario import Scenario
+
+    base = load_scenario("nominal")
+    states, _ = base.with_values("simulation", duration=2.0, sample_rate=1000.0).run()
+    x = np.hstack([states.q, states.dq, states.qm, states.dqm])
+    out: dict[str, Any] = {"runtime_step_us": {}}
+    for kind in ("fuzzy", "composite", "msac", "pd", "spong", "passive"):
+        runtime = ControllerRuntime.from_scenario(base.with_controller(kind))
+        best = math.inf
+        for _ in range(2 if quick else 5):
+            runtime.reset(x[0, :2], x[0, 4:6])
+            clock = time.perf_counter()
+            for k in range(x.shape[0]):
+                runtime.step(k * 1e-3, x[k])
+            best = min(best, (time.perf_counter() - clock) / x.shape[0])
+        out["runtime_step_us"][kind] = best * 1e6
+    duration = 0.25 if quick else 1.0
+    for rate in (1000.0, 8000.0):
+        for engine in ("flexarm", "mujoco"):
+            scenario = Scenario({**base.data, "control": {"rate": rate},
+                                 "simulation": {"duration": duration, "engine": engine}},
+                                base.source)
+            scenario.run()  # compiled and warm
+            clock = time.perf_counter()
+            scenario.run()
+            out[f"sampled_{engine}_{rate:.0f}hz_s_per_s"] = (time.perf_counter() - clock) / duration
+    return out
+
+
 def machine() -> dict[str, Any]:
     """What the numbers were measured on, and how loaded it was."""
     import pinocchio
@@ -537,6 +572,14 @@ def main() -> None:
         print(f"  the perturbed 100-run sweep: {numbers['perturbed_sweep_wall_s']:.1f} s, "
               f"{PERTURBED_BASELINE} {numbers['sweep_baseline_perturbed_sweep_wall_s']:.1f} s: "
               f"{numbers['perturbed_sweep_speedup']:.2f}x (target >= 5)")
+    numbers.update(bench_runtime(quick))
+    print("\ncontrollers at a rate: one ControllerRuntime.step [us] (a 1 kHz loop has 1000):")
+    for kind, us in numbers["runtime_step_us"].items():
+        print(f"  {kind:<10} {us:7.1f}")
+    for engine in ("flexarm", "mujoco"):
+        print(f"  the nominal fuzzy run on {engine:<7}: "
+              f"{numbers[f'sampled_{engine}_1000hz_s_per_s']:.2f} s per simulated s at 1 kHz, "
+              f"{numbers[f'sampled_{engine}_8000hz_s_per_s']:.2f} at 8 kHz")
     numbers["machine"]["load_average_end"] = list(os.getloadavg())
     print(f"\nload average (1, 5, 15 min): start {numbers['machine']['load_average_start']}, "
           f"end {numbers['machine']['load_average_end']} on {os.cpu_count()} cores")

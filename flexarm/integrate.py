@@ -242,7 +242,10 @@ class Integration:
         last_stage = y
         h0 = np.zeros_like(t)
         scale0 = self.atol + np.abs(y) * self.rtol if any_start else y
-        for stage in range(1, stages + 1):
+        # every row starting a piece (a single run at each cut): two evaluations are all
+        # it needs, the stages after them are not evaluated
+        only_start = not stepping.any()
+        for stage in range(1, 3 if only_start else stages + 1):
             if stage < stages:
                 T = t + tab.c[stage] * h
                 Y = y + _combine(K[:stage], self._a[stage]) * hc
@@ -276,6 +279,11 @@ class Integration:
                 h1 = np.where((d1 <= 1e-15) & (d2 <= 1e-15), np.maximum(1e-6, h0 * 1e-3),
                               (0.01 / np.maximum(d1, d2)) ** (-exponent))
             first = np.minimum(np.minimum(100 * h0, h1), self.end - t)
+            if only_start:  # what the general path below leaves for starting rows
+                self.h_abs, self.f = first, K[1].copy()
+                self.rejected = np.zeros_like(start)
+                self.starting = np.zeros_like(start)
+                return []
         # scipy's error control on the stepping rows
         f_new = K[stages]
         scale = self.atol + np.maximum(np.abs(y), np.abs(y_new)) * self.rtol
