@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
 from flexarm import __version__
+from flexarm.cli.rates import register as register_rates
 from flexarm.cli.sweep import register as register_sweep
 from flexarm.cli.tune import register as register_tune
 from flexarm.cli.urdf import register as register_urdf
@@ -248,6 +249,7 @@ def _parser() -> argparse.ArgumentParser:
     register_urdf(sub)
     register_sweep(sub)
     register_tune(sub)
+    register_rates(sub)
     return parser
 
 
