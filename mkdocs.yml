@@ -59,6 +59,7 @@ nav:
       - Fuzzy adaptation: fuzzy.md
       - Baselines: baselines.md
       - Simulation: simulation.md
+      - Controllers at a rate: sampled.md
       - Metrics: metrics.md
       - Scenarios: scenarios.md
       - Animations: animation.md

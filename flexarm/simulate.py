@@ -178,6 +178,10 @@ def simulate(
     return outcome.result
 
 
+#: The most controller samples of one run (each is a breakpoint of the integration).
+MAX_CONTROL_SAMPLES = 10_000_000
+
+
 def separately(p: Prepared) -> Outcome:
     """A prepared run integrated on its own: by MuJoCo (``settings.engine``), else scipy."""
     if p.settings.engine == "mujoco":
@@ -263,6 +267,11 @@ def _prepare_sampled(run: Run, x0_plant: np.ndarray, duration: float, samples: n
             raise SimulationSettingsError(
                 'simulation.engine = "mujoco" runs without [disturbance] (its link-side '
                 "forces are flexarm's; remove the section or use engine = \"flexarm\")")
+    if not duration * control.rate <= MAX_CONTROL_SAMPLES:
+        raise SimulationSettingsError(
+            f"control.rate {control.rate:g} Hz over {duration:g} s is {duration * control.rate:.3g}"
+            f" samples of the controller; at most {MAX_CONTROL_SAMPLES:.0e} a run (a lower "
+            f"rate or a shorter run)")
     if not control.delay < duration:
         raise SimulationSettingsError(
             f"control.delay must be shorter than the run ({duration:g} s), got "

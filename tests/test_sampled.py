@@ -196,7 +196,7 @@ def test_a_sampled_run_is_the_same_alone_and_in_a_batch(kind):
         assert np.array_equal(getattr(alone, name), getattr(batched, name)), name
 
 
-def test_a_sampled_scenario_runs_with_flexarm_simulate_and_a_sweep(tmp_path):
+def test_a_sampled_scenario_runs_with_flexarm_simulate_a_sweep_and_a_tune(tmp_path):
     path = tmp_path / "rate.toml"
     path.write_text('[control]\nrate = 1000\ndelay = 1e-3\n[simulation]\nduration = 0.3\n')
     assert main(["simulate", "--scenario", str(path), "--out", str(tmp_path / "run")]) == 0
@@ -206,6 +206,9 @@ def test_a_sampled_scenario_runs_with_flexarm_simulate_and_a_sweep(tmp_path):
     assert metrics["integration_reason"] == "sampled"
     assert main(["sweep", "--scenario", str(path), "--vary", "control.rate=500:2000:2",
                  "--out", str(tmp_path / "sweep"), "--workers", "1"]) == 0
+    assert main(["tune", "--scenario", str(path), "--param", "control.delay=0:0.002",
+                 "--trials", "2", "--out", str(tmp_path / "tune"), "--workers", "1"]) == 0
+    assert (tmp_path / "tune" / "best" / "rate.toml").exists()
 
 
 BAD = [
@@ -222,6 +225,8 @@ BAD = [
     ('[control]\n[sensors]\nvelocity = "guess"\n', "sensors.velocity must be one of ideal, "
                                                    "filtered"),
     ("[sensors]\nlink_counts = 100\n", r"\[sensors\] needs \[control\]"),
+    ("[control]\nrate = 1e9\n", r"control.rate 1e\+09 Hz over 0.2 s is 2e\+08 samples of the "
+                                 r"controller; at most 1e\+07"),
 ]
 
 
