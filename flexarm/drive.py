@@ -81,25 +81,20 @@ class Prepared:
     progress: Callable[[str, float], None] | None = None
     sampler: Sampler | None = None
 
-    def start(self) -> None:
-        """Begin the run's integration (again): its sampled-data blocks reset."""
+    def start(self, y: np.ndarray) -> None:
+        """Begin the run's integration (again) in state y, its start (changed in place).
+
+        A sampled run's blocks are reset and its first held torque written into y.
+        """
         if self.sampler is not None:
-            self.sampler.start(np.asarray(self.problem.cuts),
-                               self.problem.y0[self.blocks.layout.plant])
+            lay = self.blocks.layout
+            y[lay.held] = self.sampler.start(np.asarray(self.problem.cuts), y[lay.plant])
 
     def at_cut(self, cut: int, y: np.ndarray) -> None:
         """At cut ``cut``, in state y (changed in place): the held torque of a sampled run."""
-        if self.sampler is None:
-            return
-        lay = self.blocks.layout
-        try:
+        if self.sampler is not None:
+            lay = self.blocks.layout
             y[lay.held] = self.sampler.at_cut(cut, y[lay.plant])
-        except FlexarmError:
-            raise
-        except Exception as exc:  # the law's own code, at a sample
-            raise SimulationError(failure(
-                f"the controller raised {type(exc).__name__}: {exc}",
-                float(self.problem.cuts[cut]), y, self.blocks.plant)) from exc
 
 
 def _sampled(p: Prepared, t: np.ndarray, X: np.ndarray, evaluations: int,
@@ -187,8 +182,8 @@ def integrate(members: Sequence[Prepared], done: Callable[[int, Outcome], None],
 
     rows = Integration([p.problem for p in members], loop.evaluate, fail,
                        detect_stiffness=detect_stiffness)
-    for p in members:
-        p.start()
+    for r, p in enumerate(members):
+        p.start(rows.y[r])
     samplers: dict[int, TermsPass] = {}  # Pinocchio's pass for the samples, one per arm
     pieces = rows.piece.copy()
     while len(rows):
@@ -326,8 +321,8 @@ def _scipy(p: Prepared, method: str, reason: str) -> SimulationResult:
         return dx[0]
 
     pieces_t, pieces_x = [], []
-    x = problem.y0
-    p.start()
+    x = problem.y0.copy()
+    p.start(x)
     for piece, (a, b, (low, high)) in enumerate(zip(cuts[:-1], cuts[1:], problem.inputs,
                                                     strict=True)):
         if piece:

@@ -22,7 +22,9 @@ an agent and the note's law: a fair comparison.
 * reward: −T (‖p(t_{k+1}) − p_d(t_{k+1})‖² + w ‖τ_k‖²), the time-synchronised tracking
   error [m] and the effort [N·m] weighted by ``effort_weight`` w;
 * an episode ends at the scenario's duration (truncated) or when the run fails
-  (terminated: divergence, a step collapse); ``reset(seed=s)`` seeds ``[noise]`` with s
+  (terminated: divergence, a step collapse); the plant is always integrated by RK45
+  between samples (a scenario with another ``simulation.method`` is refused), without
+  ``flexarm simulate``'s move of a stiff run to LSODA; ``reset(seed=s)`` seeds ``[noise]`` with s
   and draws the start's link positions within ±``initial_spread`` rad.
 """
 
@@ -36,7 +38,7 @@ import numpy as np
 from gymnasium import spaces
 
 from flexarm.drive import Prepared, advance
-from flexarm.errors import FlexarmError, ScenarioError
+from flexarm.errors import ControllerError, FlexarmError, ScenarioError
 from flexarm.loop import BLOW_UP, ClosedLoop
 from flexarm.sampling import Control
 from flexarm.scenario import Scenario, load_scenario
@@ -93,13 +95,12 @@ class ElasticArmEnv(gymnasium.Env):  # type: ignore[misc]
         self._p: Prepared | None = None
 
     def _scenario_run(self) -> Run:
-        s = self.scenario
-        sampling = s.sampling()
-        if sampling["control"] is None:
-            sampling["control"] = Control()
-        return Run(s.build_plant(), s.build_controller(), s.build_trajectory(),
-                   s.simulation_settings(), reference=s.build_reference(),
-                   **s.perturbations(), **sampling)
+        run = self.scenario.to_run()
+        if run.settings.method not in (None, "RK45"):
+            raise ScenarioError(f"the Gymnasium environment integrates with RK45 between "
+                                f"samples; the scenario asks for simulation.method = "
+                                f"{run.settings.method!r}")
+        return run if run.control is not None else dataclasses.replace(run, control=Control())
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -128,8 +129,11 @@ class ElasticArmEnv(gymnasium.Env):  # type: ignore[misc]
             raise gymnasium.error.ResetNeeded("call reset() before step()")
         sampler = p.sampler
         assert sampler is not None
-        a = self.torque_bound * np.clip(np.asarray(action, dtype=np.float64).reshape(self.n),
-                                        -1.0, 1.0)
+        raw = np.asarray(action, dtype=np.float64)
+        if raw.shape != (self.n,) or not np.all(np.isfinite(raw)):
+            raise ControllerError(f"the action is {self.n} finite numbers in [-1, 1], got "
+                                  f"{np.ravel(raw).tolist()}")
+        a = self.torque_bound * np.clip(raw, -1.0, 1.0)
         command = sampler.runtime.step
         sampler.command = ((lambda t, m: command(t, m) + a) if self.action_kind == "residual"
                            else (lambda t, m: a.copy()))
@@ -156,7 +160,8 @@ class ElasticArmEnv(gymnasium.Env):  # type: ignore[misc]
         x = self._y[: 4 * self.n]
         error = p.blocks.plant.arm.forward_kinematics(x[: self.n]) - p.blocks.desired(t_next)[0]
         effort = 0.0 if tau is None else float(tau @ tau)
-        reward = -sampler.runtime.period * float(error @ error + self.effort_weight * effort)
+        start = float(sampler.times[k - 1])  # the period just run (the last may be shorter)
+        reward = -(t_next - start) * float(error @ error + self.effort_weight * effort)
         observation = self._observe(t_next)
         if last:
             self._p = None  # the run is over: reset() for another

@@ -15,16 +15,16 @@ plant with linear joints as MJCF:
 :func:`run_mujoco` steps that model with the run's sampled-data blocks
 (:class:`~flexarm.sampled.Sampler`: the sensors, the
 :class:`~flexarm.runtime.ControllerRuntime`, the delay and the hold), on a grid of
-MuJoCo steps of at most :data:`STEP` that divides the control period, and returns a
-normal flexarm result. The held torque is constant over each MuJoCo step, which is exact
-for a zero-order hold. A delay that is not a whole number of steps arrives at the
-nearest step (at most half a step off).
+MuJoCo steps of at most :data:`STEP` that lands on every sample, arrival and output
+sample (:func:`_grid`), and returns a normal flexarm result. The held torque is constant
+over each MuJoCo step, which is exact for a zero-order hold, and a delay of any length
+arrives on its own instant. Of the settings, MuJoCo reads the duration and the output
+rate; the integrator's (method, tolerances, budgets) are flexarm's.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from typing import Any
 from xml.sax.saxutils import quoteattr
@@ -37,7 +37,8 @@ from flexarm.errors import FlexarmError, SimulationError, SimulationSettingsErro
 from flexarm.joints import LinearJoints
 from flexarm.loop import BLOW_UP, failure, sample
 from flexarm.plant import FlexibleJointArm
-from flexarm.trajectory import Hold
+from flexarm.sampled import nearest
+from flexarm.trajectory import MIN_PIECE_ULPS, Hold
 
 #: The largest MuJoCo step [s]: RK4's error at 1e-4 s is below 1e-10 rad on the note's arm
 #: over 5 s (docs/sampled.md).
@@ -140,23 +141,21 @@ def _run(p: Prepared) -> Any:
     clock = time.perf_counter()
     plant, sampler = p.blocks.plant, p.sampler
     assert sampler is not None, "a MuJoCo run is a sampled run"
-    n, period, duration = plant.n, sampler.runtime.period, p.duration
-    h = period / math.ceil(period / STEP - 1e-9)
-    model = mujoco.MjModel.from_xml_string(mjcf(plant, h))
+    n, duration, samples = plant.n, p.duration, p.problem.samples
+    grid = _grid(np.concatenate([[0.0, duration], sampler.times, sampler.arrivals, samples]),
+                 duration)
+    model = mujoco.MjModel.from_xml_string(mjcf(plant))
     data = mujoco.MjData(model)
     links = [model.joint(f"link{i}") for i in range(1, n + 1)]
     motors = [model.joint(f"motor{i}") for i in range(1, n + 1)]
     qpos = np.array([j.qposadr[0] for j in links] + [j.qposadr[0] for j in motors])
     qvel = np.array([j.dofadr[0] for j in links] + [j.dofadr[0] for j in motors])
-    count = max(math.ceil(duration / h - 1e-9), 1)
-    grid = np.arange(count + 1) * h
-    grid[-1] = duration
+    count = grid.size - 1
     x0 = p.problem.y0[: 4 * n]
     data.qpos[qpos] = np.concatenate([x0[:n], x0[2 * n : 3 * n]])
     data.qvel[qvel] = np.concatenate([x0[n : 2 * n], x0[3 * n :]])
     held = sampler.start(grid, x0)
-    samples = p.problem.samples
-    due = np.clip(np.rint(samples / h).astype(int), 0, count)  # each sample's grid point
+    due = nearest(grid, samples)  # each output sample's grid point (one of them)
     X = np.empty((samples.size, 4 * n))
     perturbations, next_out = p.blocks.perturbations, 0
     for i in range(count + 1):
@@ -173,8 +172,7 @@ def _run(p: Prepared) -> Any:
             held = sampler.at_cut(i, x)
         tau = held if perturbations is None else perturbations.apply(held)
         data.qfrc_applied[qvel[n:]] = tau
-        if i == count - 1:  # the last step ends on the duration
-            model.opt.timestep = duration - grid[i]
+        model.opt.timestep = grid[i + 1] - grid[i]
         mujoco.mj_step(model, data)
         if p.progress is not None and i % 10_000 == 0:
             p.progress("integrating", float(grid[i]))
@@ -185,6 +183,23 @@ def _run(p: Prepared) -> Any:
         result, wall_time_s=time.perf_counter() - clock, method="MuJoCo RK4",
         method_reason="engine", plant=plant,
         trajectory=None if isinstance(desired, Hold) else desired)
+
+
+def _grid(marks: np.ndarray, duration: float) -> np.ndarray:
+    """The times MuJoCo steps to: every mark, each gap cut in equal steps of at most STEP.
+
+    The marks are the samples, arrivals, output samples and the ends; marks closer than
+    16 ulps of the duration (a sample's k T against an output sample's k (D / N)) are one.
+    """
+    marks = np.unique(marks[(marks >= 0.0) & (marks <= duration)])
+    keep = np.concatenate([[True], np.diff(marks) > MIN_PIECE_ULPS * np.spacing(duration)])
+    marks = marks[keep]
+    marks[-1] = duration
+    gaps = np.diff(marks)
+    counts = np.maximum(np.ceil(gaps / STEP - 1e-9), 1).astype(int)
+    starts = np.repeat(marks[:-1], counts)
+    index = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    return np.append(starts + np.repeat(gaps / counts, counts) * index, duration)
 
 
 def _v(values: Any) -> str:

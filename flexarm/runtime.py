@@ -127,7 +127,12 @@ class ControllerRuntime:
         if loop is None:
             raise ControllerError("ControllerRuntime.step before reset(q, qm)")
         n = self.plant.n
-        seen = np.array(measurement, dtype=float).reshape(1, 4 * n)
+        seen = np.array(measurement, dtype=float)
+        if seen.shape != (4 * n,):
+            raise ControllerError(
+                f"ControllerRuntime.step: the measurement is [q, dq, qm, dqm], {4 * n} numbers "
+                f"for {n} joints, got shape {seen.shape}")
+        seen = seen.reshape(1, 4 * n)
         if self._gain is not None:  # the positions' filtered backward difference
             positions = np.concatenate([seen[0, :n], seen[0, 2 * n : 3 * n]])
             a = self._gain

@@ -15,12 +15,14 @@ values at the output samples are recorded on the way (:class:`flexarm.loop.Held`
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 
 import numpy as np
 
 from flexarm.disturbances import BoundPerturbations
-from flexarm.loop import Held
+from flexarm.errors import FlexarmError, SimulationError
+from flexarm.loop import Held, failure
 from flexarm.runtime import ControllerRuntime
 from flexarm.sampling import Control, Sensors, quantise
 from flexarm.trajectory import MIN_PIECE_ULPS
@@ -34,7 +36,8 @@ class Sampler:
         control: its rate and delay.
         sensors: the encoders (the velocity estimate is the runtime's).
         perturbations: the run's noise (and limits, for the record), or None.
-        duration: the run's length [s]; samples within 16 ulps of it are not taken.
+        duration: the run's length [s]; samples and arrivals at its end (within 16 ulps,
+            or merged into its last cut) are not taken: they would act on nothing.
         samples: the output sample times (S,) [s].
     """
 
@@ -80,12 +83,15 @@ class Sampler:
         nearest (a time merged into a neighbour by :func:`flexarm.simulate.prepare`'s
         cuts belongs to it).
         """
-        self._sample_cut = _nearest(cuts, self.times)
-        self._arrival_cut = _nearest(cuts, self.arrivals)
+        self._sample_cut = nearest(cuts, self.times)
+        self._arrival_cut = nearest(cuts, self.arrivals)
+        # a sample or arrival on the last cut (the end) acts on nothing: not taken
+        self._samples_taken = int(np.count_nonzero(self._sample_cut < cuts.size - 1))
+        self._arrivals_taken = int(np.count_nonzero(self._arrival_cut < cuts.size - 1))
         size = self.samples.size
         rt = self.runtime
         self.held = self.last_command = np.zeros(self.n)
-        self._commands: list[np.ndarray] = []
+        self._pending: deque[np.ndarray] = deque()  # the commands on their way to the motors
         self._next_sample = self._next_arrival = 0
         self._record = Held(np.zeros((size, self.n)),
                             np.zeros((size, 2 * rt.plant.arm.task.dim)),
@@ -93,7 +99,10 @@ class Sampler:
                             np.zeros((size, len(rt.controller.log_names(rt.plant)))))
         seen = self.measure(0.0, x0)
         n = self.n
-        rt.reset(seen[:n], seen[2 * n : 3 * n], seen[n : 2 * n], seen[3 * n :])
+        if rt.sensors.filtered:  # no velocity is measured: the estimate starts at rest
+            rt.reset(seen[:n], seen[2 * n : 3 * n])
+        else:
+            rt.reset(seen[:n], seen[2 * n : 3 * n], seen[n : 2 * n], seen[3 * n :])
 
     def measure(self, t: float, x_plant: np.ndarray) -> np.ndarray:
         """What the sensors give at t: x + n(t), the positions through the encoders."""
@@ -104,23 +113,36 @@ class Sampler:
         """At cut ``cut`` in plant state x (4n,): step the samples there, deliver arrivals.
 
         Returns the torque held over the next piece (n,).
+
+        Raises:
+            FlexarmError: the law's error, or a
+                :class:`~flexarm.errors.SimulationError` naming what its code raised.
         """
         record, rt = self._record, self.runtime
         k = self._next_sample
-        while k < self.times.size and self._sample_cut[k] == cut:
+        while k < self._samples_taken and self._sample_cut[k] == cut:
             t = float(self.times[k])
-            self.last_command = self.command(t, self.measure(t, x_plant))
-            self._commands.append(self.last_command)
-            rows = slice(self._step_from[k], self._until(self._step_from, k))
+            try:
+                self.last_command = self.command(t, self.measure(t, x_plant))
+            except FlexarmError:
+                raise
+            except Exception as exc:  # the law's own code, at a sample
+                raise SimulationError(failure(
+                    f"the controller raised {type(exc).__name__}: {exc}", t, x_plant,
+                    rt.plant)) from exc
+            self._pending.append(self.last_command)
+            rows = slice(self._step_from[k], self._until(self._step_from, k,
+                                                         self._samples_taken))
             record.y_ref[rows] = rt.observation.y_ref[0]  # type: ignore[union-attr]
             record.z[rows] = rt.z
             record.logs[rows] = rt.logs
             k += 1
         self._next_sample = k
         j = self._next_arrival
-        while j < self.arrivals.size and self._arrival_cut[j] == cut:
-            self.held = self._commands[j]
-            record.tau[self._arrival_from[j] : self._until(self._arrival_from, j)] = self.held
+        while j < self._arrivals_taken and self._arrival_cut[j] == cut:
+            self.held = self._pending.popleft()  # arrival j is sample j's command
+            record.tau[self._arrival_from[j] : self._until(self._arrival_from, j,
+                                                           self._arrivals_taken)] = self.held
             j += 1
         self._next_arrival = j
         return self.held
@@ -129,15 +151,16 @@ class Sampler:
         """The cut at which sample k is taken."""
         return int(self._sample_cut[k])
 
-    def _until(self, starts: np.ndarray, k: int) -> int:
-        return int(starts[k + 1]) if k + 1 < starts.size else self.samples.size
+    def _until(self, starts: np.ndarray, k: int, taken: int) -> int:
+        """The end of the output samples event k holds over: the next event's, or all."""
+        return int(starts[k + 1]) if k + 1 < taken else self.samples.size
 
     def record(self) -> Held:
         """The held values at the output samples (complete once the run is done)."""
         return self._record
 
 
-def _nearest(cuts: np.ndarray, times: np.ndarray) -> np.ndarray:
+def nearest(cuts: np.ndarray, times: np.ndarray) -> np.ndarray:
     """The index of the nearest cut of each time (sorted cuts, the earlier on a tie)."""
     right = np.clip(np.searchsorted(cuts, times), 1, cuts.size - 1)
     left = right - 1

@@ -77,6 +77,11 @@ class Sensors:
 
     def __post_init__(self) -> None:
         check_parameters(self, ScenarioError, "sensors.")
+        for name in ("link_counts", "motor_counts"):
+            counts = getattr(self, name)
+            if counts is not None and not np.all(np.asarray(counts) >= 1):
+                raise ScenarioError(f"sensors.{name} must be >= 1 count per revolution, got "
+                                    f"{counts!r}")
 
     @property
     def filtered(self) -> bool:

@@ -67,6 +67,7 @@ from flexarm.trajectory import Circle, Plane, Trajectory, square
 if TYPE_CHECKING:
     from flexarm.metrics import Metrics
     from flexarm.result import SimulationResult
+    from flexarm.simulate import Run
 
 @dataclass(frozen=True)
 class Scenario:
@@ -265,20 +266,28 @@ class Scenario:
         ``progress`` is passed to :func:`flexarm.simulate.simulate`.
         """
         from flexarm.metrics import evaluate
-        from flexarm.simulate import simulate
+        from flexarm.simulate import simulate_run
 
-        trajectory = self.build_trajectory()
-        result = simulate(
-            self.build_plant(),
-            controller or self.build_controller(),
-            trajectory,
-            self.simulation_settings(),
-            reference=self.build_reference(),
-            progress=progress,
-            **self.perturbations(),
-            **self.sampling(),
-        )
-        return result, evaluate(result, trajectory)
+        run = self.to_run(controller=controller)
+        result = simulate_run(run, progress=progress)
+        assert run.trajectory is not None
+        return result, evaluate(result, run.trajectory)
+
+    def to_run(self, plant: FlexibleJointArm | None = None,
+               trajectory: Trajectory | None = None,
+               controller: Controller | None = None) -> Run:
+        """The scenario as one :class:`~flexarm.simulate.Run` (every section built).
+
+        ``plant``, ``trajectory`` and ``controller``: already built ones to use instead
+        (a sweep's batch shares its arms and paths).
+        """
+        from flexarm.simulate import Run
+
+        return Run(plant if plant is not None else self.build_plant(),
+                   controller if controller is not None else self.build_controller(),
+                   trajectory if trajectory is not None else self.build_trajectory(),
+                   self.simulation_settings(), reference=self.build_reference(),
+                   **self.perturbations(), **self.sampling())
 
     def perturbations(self) -> dict[str, Any]:
         """``noise``, ``disturbance`` and ``actuators`` for :func:`flexarm.simulate.simulate`.

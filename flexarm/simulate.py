@@ -163,8 +163,14 @@ def simulate(
                 f"simulate() got an unexpected keyword argument {unknown[0]!r}; the settings "
                 f"are {', '.join(f.name for f in dataclasses.fields(settings))}")
         settings = replace(settings, **changes)
-    run = Run(plant, controller, trajectory, settings, q0, dq0, qm0, dqm0, reference, noise,
-              disturbance, actuators, control, sensors)
+    return simulate_run(Run(plant, controller, trajectory, settings, q0, dq0, qm0, dqm0,
+                            reference, noise, disturbance, actuators, control, sensors),
+                        progress)
+
+
+def simulate_run(run: Run, progress: Callable[[str, float, float], None] | None = None
+                 ) -> SimulationResult:
+    """:func:`simulate` of a :class:`Run` (``progress`` as there); raises its errors."""
     prepared = prepare(run, progress=progress)
     outcomes: list[Outcome] = []
     if prepared.method == "RK45":
@@ -263,6 +269,10 @@ def _prepare_sampled(run: Run, x0_plant: np.ndarray, duration: float, samples: n
     control, sensors, settings = run.control or Control(), run.sensors or Sensors(), run.settings
     if settings.engine == "mujoco":
         check_plant(run.plant)
+        if settings.method is not None:
+            raise SimulationSettingsError(
+                f'simulation.method = {settings.method!r} is for flexarm\'s engine; '
+                f'simulation.engine = "mujoco" steps with MuJoCo\'s RK4 (remove the method)')
         if run.disturbance is not None:
             raise SimulationSettingsError(
                 'simulation.engine = "mujoco" runs without [disturbance] (its link-side '

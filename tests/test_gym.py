@@ -14,7 +14,7 @@ gymnasium = pytest.importorskip("gymnasium")
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import flexarm.gym  # noqa: E402,F401 - registers flexarm/ElasticArm-v0
-from flexarm.errors import ScenarioError  # noqa: E402
+from flexarm.errors import ControllerError, ScenarioError  # noqa: E402
 from flexarm.gym import ENV_ID, ElasticArmEnv  # noqa: E402
 from flexarm.scenario import Scenario, load_scenario  # noqa: E402
 
@@ -84,3 +84,9 @@ def test_bad_environment_arguments():
     env = ElasticArmEnv(_scenario(0.05))
     with pytest.raises(gymnasium.error.ResetNeeded):
         env.step(np.zeros(2))
+    env.reset(seed=0)
+    for bad in (np.zeros(3), np.array([np.nan, 0.0])):
+        with pytest.raises(ControllerError, match="the action is 2 finite numbers"):
+            env.step(bad)
+    with pytest.raises(ScenarioError, match="integrates with RK45 between samples"):
+        ElasticArmEnv(Scenario({**_scenario(0.05).data, "simulation": {"method": "LSODA"}}))

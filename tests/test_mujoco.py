@@ -109,6 +109,21 @@ def test_the_same_held_torques_give_the_same_motion_on_both_engines(arm_name):
     assert np.abs(flexarm_run.q[-1] - flexarm_run.q[0]).max() > 0.1  # it moved
 
 
+def test_samples_and_delays_off_the_step_grid_are_stepped_to_exactly():
+    """Output samples at 3 kHz, a 0.25 ms delay and an end that is no multiple of 1e-4 s:
+    MuJoCo steps land on each, so the engines still agree to the integrators' accuracy."""
+    plant = _plants()["note"]
+    runs = {engine: simulate(plant, Wave(), duration=0.05003, sample_rate=3000.0,
+                             control=Control(rate=1000.0, delay=2.5e-4), engine=engine,
+                             rtol=1e-11, atol=1e-13)
+            for engine in ("flexarm", "mujoco")}
+    assert np.array_equal(runs["flexarm"].t, runs["mujoco"].t)
+    np.testing.assert_array_equal(runs["flexarm"].tau, runs["mujoco"].tau)
+    for name in ("q", "dq", "qm", "dqm"):
+        gap = np.abs(getattr(runs["mujoco"], name) - getattr(runs["flexarm"], name)).max()
+        assert gap < 1e-10, (name, gap)
+
+
 @pytest.mark.parametrize("kind", ["fuzzy", "pd", "spong"])
 def test_a_controller_at_1khz_tracks_alike_on_both_engines(kind):
     """The RMS tracking error of flexarm's sampled run and of MuJoCo's agree to 1e-6.
@@ -144,6 +159,8 @@ def test_flexarm_simulate_engine_mujoco_writes_a_normal_result(tmp_path, capsys)
     ('[disturbance]\nforce = 1.0\n[simulation]\nengine = "mujoco"\n',
      r'simulation.engine = "mujoco" runs without \[disturbance\]'),
     ('[simulation]\nengine = "bullet"\n', "simulation.engine must be one of flexarm, mujoco"),
+    ('[simulation]\nengine = "mujoco"\nmethod = "LSODA"\n',
+     r"simulation.method = 'LSODA' is for flexarm's engine"),
 ])
 def test_what_the_mujoco_engine_cannot_model_is_one_error_line(tmp_path, capsys, text,
                                                                message):

@@ -78,6 +78,17 @@ def test_a_zero_delay_applies_each_sample_at_once_and_holds_it():
     np.testing.assert_array_equal(result.tau[-1], result.tau[-2])
 
 
+def test_a_torque_arriving_at_the_end_is_not_taken_and_the_record_holds_the_last():
+    """An arrival within 16 ulps of the end (merged into the last cut) acts on nothing: the
+    last sample keeps the torque held before it, as the integrated state does."""
+    control = Control(rate=1000.0, delay=0.001999999999999995)  # the 9th arrives at the end
+    result = simulate(_plant(), Clock(), duration=0.01, sample_rate=1000.0, control=control)
+    assert np.all(result.tau[-1] == result.tau[-2]) and np.any(result.tau[-1] != 0)
+    later = simulate(_plant(), Clock(), duration=0.01, sample_rate=1000.0,
+                     control=Control(rate=1000.0, delay=1.9e-3))  # 0.1 ms before the end
+    assert np.all(later.tau[-1] != later.tau[-2])
+
+
 def test_the_encoders_read_whole_counts_below_the_angle():
     steps = Sensors(link_counts=4096.0, motor_counts=(1000.0, 2000.0)).encoders(2)
     x = np.array([0.3, -0.3, 1.0, 2.0, 0.7, -0.7, 5.0, 6.0])
@@ -225,6 +236,7 @@ BAD = [
     ('[control]\n[sensors]\nvelocity = "guess"\n', "sensors.velocity must be one of ideal, "
                                                    "filtered"),
     ("[sensors]\nlink_counts = 100\n", r"\[sensors\] needs \[control\]"),
+    ("[control]\n[sensors]\nlink_counts = 0.5\n", "sensors.link_counts must be >= 1 count"),
     ("[control]\nrate = 1e9\n", r"control.rate 1e\+09 Hz over 0.2 s is 2e\+08 samples of the "
                                  r"controller; at most 1e\+07"),
 ]
@@ -261,6 +273,9 @@ def test_every_shipped_law_steps_in_the_runtime():
         runtime = ControllerRuntime.from_scenario(load_scenario("nominal").with_controller(kind))
         with pytest.raises(Exception, match="before reset"):
             runtime.step(0.0, np.zeros(8))
+        runtime.reset(np.zeros(2), np.zeros(2))
+        with pytest.raises(Exception, match=r"the measurement is \[q, dq, qm, dqm\], 8 numbers"):
+            runtime.step(0.0, np.zeros(5))
         q = np.array([-0.9272952180016122, 0.2837941092083278])
         runtime.reset(q, q)
         tau = runtime.step(0.0, np.concatenate([q, [0, 0], q, [0, 0]]))

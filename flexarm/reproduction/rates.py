@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from flexarm.batch import Run, simulate_many
+from flexarm.batch import simulate_many
 from flexarm.metrics import evaluate
 from flexarm.scenario import Scenario, load_scenario
 
@@ -74,10 +74,7 @@ def run_study(quick: bool = False, engine: str = "flexarm", progress: bool = Tru
     grid = settings(quick)
     cases = _cases(grid)
     scenarios = [_scenario(c, grid["duration"], engine) for c in cases]
-    runs = [Run(s.build_plant(), s.build_controller(), s.build_trajectory(),
-                s.simulation_settings(), reference=s.build_reference(), **s.perturbations(),
-                **s.sampling()) for s in scenarios]
-    outcomes = simulate_many(runs, progress=progress)
+    outcomes = simulate_many([s.to_run() for s in scenarios], progress=progress)
     rows = []
     for case, scenario, outcome in zip(cases, scenarios, outcomes, strict=True):
         row = dict(case)

@@ -110,7 +110,7 @@ def execute_runs(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
         {"id": task.get("id"), "status": "failed", "metrics": None, "error": None,
          "traceback": None, "timeseries": None} for task in tasks]
     try:
-        from flexarm.batch import Run, simulate_many
+        from flexarm.batch import simulate_many
         from flexarm.metrics import evaluate
         from flexarm.scenario import Scenario
         from flexarm.sweep.spec import source_path
@@ -130,9 +130,7 @@ def execute_runs(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
                 if path_key not in trajectories:
                     trajectories[path_key] = scenario.build_trajectory()
                 trajectory = trajectories[path_key]
-                run = Run(plant, scenario.build_controller(), trajectory,
-                          scenario.simulation_settings(), reference=scenario.build_reference(),
-                          **scenario.perturbations(), **scenario.sampling())
+                run = scenario.to_run(plant, trajectory)
                 runs.append((i, run, trajectory))
             except FlexarmError as exc:
                 outs[i]["error"] = f"{type(exc).__name__}: {exc}"
