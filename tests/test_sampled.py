@@ -140,19 +140,28 @@ def test_a_fast_rate_converges_to_the_continuous_law_at_first_order(kind):
 
     Forward Euler of the controller's states and the hold are first order: the deviation
     from the continuous run is C T, so 50 kHz deviates twice as much as 100 kHz (within
-    30 %), and at 100 kHz the metrics agree to 1e-3 relative (measured: below 2e-4).
+    30 %). Both at rtol 1e-10, so that the integrators' error (at the default rtol, 1e-7
+    rad: PD's LSODA) is far below that gap. The metrics agree to 1e-3 relative, or to
+    v T = 0.2 m/s x 10 µs = 2e-6 m absolute (the reference held up to one period behind
+    a path moving at up to 0.2 m/s; measured: 1.4e-6 m on the model error).
     """
-    scenario = _nominal(0.05).with_controller(kind)
+    scenario = _nominal(0.05).with_controller(kind).with_values("simulation", rtol=1e-10,
+                                                                atol=1e-12)
     continuous, metrics = scenario.run()
     gaps = {}
     for rate in (50_000.0, 100_000.0):
         sampled, sampled_metrics = Scenario({**scenario.data, "control": {"rate": rate}},
                                             scenario.source).run()
         gaps[rate] = np.abs(sampled.q - continuous.q).max()
-    assert 1.4 < gaps[50_000.0] / gaps[100_000.0] < 2.6, gaps
+    if kind == "passive":  # no torque: nothing for a hold to change, bit for bit
+        assert gaps[50_000.0] == gaps[100_000.0] == 0.0
+    else:
+        assert 1.4 < gaps[50_000.0] / gaps[100_000.0] < 2.6, gaps
     for key, value in metrics.to_dict().items():
         other = sampled_metrics.to_dict()[key]
-        if isinstance(value, float) and math.isfinite(value) and key != "wall_time_s":
+        if isinstance(value, float) and math.isfinite(value) and key.endswith("_m"):
+            assert other == pytest.approx(value, rel=1e-3, abs=2e-6), key
+        elif isinstance(value, float) and math.isfinite(value) and key != "wall_time_s":
             assert other == pytest.approx(value, rel=1e-3, abs=1e-9), key
 
 
