@@ -21,7 +21,7 @@ One step at t_k, from the measurement [q, q̇, q_m, q̇_m]:
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -35,7 +35,13 @@ from flexarm.trajectory import Hold, Trajectory
 
 if TYPE_CHECKING:
     from flexarm.controllers.base import Observation
-    from flexarm.scenario import Scenario
+
+
+class RunSource(Protocol):
+    """What makes a run (a :class:`~flexarm.scenario.Scenario`, which sits above this module)."""
+
+    def to_run(self) -> Any:
+        """The run: plant, controller, trajectory, reference, control, sensors."""
 
 
 class ControllerRuntime:
@@ -75,16 +81,16 @@ class ControllerRuntime:
         self.logs = np.zeros(0)
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario) -> ControllerRuntime:
-        """The runtime of a scenario: its arm and joints, controller, reference, path, rate.
+    def from_scenario(cls, scenario: RunSource) -> ControllerRuntime:
+        """The runtime of a :class:`~flexarm.scenario.Scenario`: its arm and joints,
+        controller, reference, path and rate (its :meth:`~flexarm.scenario.Scenario.to_run`).
 
         ``[control]`` gives the rate (absent: :class:`~flexarm.sampling.Control`'s
         default), ``[sensors]`` the velocity estimate (absent: measured velocities).
         """
-        blocks = scenario.sampling()
-        return cls(scenario.build_plant(), scenario.build_controller(),
-                   scenario.build_trajectory(), scenario.build_reference(),
-                   blocks["control"], blocks["sensors"])
+        run = scenario.to_run()
+        return cls(run.plant, run.controller, run.trajectory, run.reference, run.control,
+                   run.sensors)
 
     def reset(self, q: np.ndarray, qm: np.ndarray, dq: np.ndarray | None = None,
               dqm: np.ndarray | None = None) -> None:
