@@ -82,11 +82,11 @@ class ControllerRuntime:
 
     @classmethod
     def from_scenario(cls, scenario: RunSource) -> ControllerRuntime:
-        """The runtime of a :class:`~flexarm.scenario.Scenario`: its arm and joints,
-        controller, reference, path and rate (its :meth:`~flexarm.scenario.Scenario.to_run`).
+        """The runtime of a :class:`~flexarm.scenario.Scenario` (its ``to_run()``).
 
-        ``[control]`` gives the rate (absent: :class:`~flexarm.sampling.Control`'s
-        default), ``[sensors]`` the velocity estimate (absent: measured velocities).
+        Its arm and joints, controller, reference, path and rate: ``[control]`` gives the
+        rate (absent: :class:`~flexarm.sampling.Control`'s default), ``[sensors]`` the
+        velocity estimate (absent: measured velocities).
         """
         run = scenario.to_run()
         return cls(run.plant, run.controller, run.trajectory, run.reference, run.control,
