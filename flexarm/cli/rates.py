@@ -25,8 +25,8 @@ def register(subparsers: Any) -> None:
     rates.add_argument("--quick", action="store_true",
                        help="two rates, one delay, the nominal plant, 1 s runs")
     rates.add_argument("--engine", choices=ENGINES, default="flexarm",
-                       help="the sampled runs' engine (mujoco: 4-7x faster, the extra "
-                            "flexarm[mujoco])")
+                       help="the sampled runs' engine (mujoco: several times faster at kHz rates, "
+                            "the extra flexarm[mujoco])")
     rates.set_defaults(run=_rates)
 
 

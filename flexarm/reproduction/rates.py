@@ -7,6 +7,9 @@ delay of 0 to 5 ms, each with the zero-order hold of :mod:`flexarm.sampled`, and
 them the continuous law. A law *fails* at a setting where its run diverges or its RMS
 tracking error ‖p − p_d(t)‖ exceeds :data:`FAIL_FACTOR` times its continuous run's;
 the table gives, per law and plant, the lowest rate and the longest delay it survives.
+That error is mostly the reference model's lag behind p_d(t), the same at every rate, so
+the study also gives, and draws, how far each run's path moves from the same law's
+continuous run (the RMS of ‖p − p_continuous‖ over the samples).
 
 The runs go through :func:`flexarm.batch.simulate_many`, on flexarm's engine or, with
 ``engine="mujoco"``, the sampled runs on MuJoCo (4 to 7 times faster at these rates; the
@@ -20,6 +23,8 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from flexarm.batch import simulate_many
 from flexarm.metrics import evaluate
@@ -75,14 +80,22 @@ def run_study(quick: bool = False, engine: str = "flexarm", progress: bool = Tru
     cases = _cases(grid)
     scenarios = [_scenario(c, grid["duration"], engine) for c in cases]
     outcomes = simulate_many([s.to_run() for s in scenarios], progress=progress)
+    paths = {(c["plant"], c["law"]): o.result.y[:, : o.result.y.shape[1] // 2]
+             for c, o in zip(cases, outcomes, strict=True)
+             if c["rate"] is None and o.result is not None}
     rows = []
     for case, scenario, outcome in zip(cases, scenarios, outcomes, strict=True):
         row = dict(case)
         if outcome.result is None:
-            row.update(error=None, diverged=True, message=str(outcome.error))
+            row.update(error=None, deviation=None, diverged=True, message=str(outcome.error))
         else:
             metrics = evaluate(outcome.result, scenario.build_trajectory())
-            row.update(error=metrics.rms_tracking_error_m, diverged=False, message="")
+            reference = paths.get((case["plant"], case["law"]))
+            p = outcome.result.y[:, : outcome.result.y.shape[1] // 2]
+            deviation = (None if reference is None else
+                         float(np.sqrt(np.mean(np.sum((p - reference) ** 2, axis=1)))))
+            row.update(error=metrics.rms_tracking_error_m, deviation=deviation,
+                       diverged=False, message="")
         rows.append(row)
     continuous = {(r["plant"], r["law"]): r["error"] for r in rows if r["rate"] is None}
     for r in rows:
@@ -118,8 +131,12 @@ def _limits(rows: Sequence[dict[str, Any]], grid: dict[str, Any]) -> list[dict[s
     return out
 
 
-def table(study: dict[str, Any]) -> str:
-    """The markdown table of the study: RMS tracking errors [mm], failures marked."""
+def table(study: dict[str, Any], quantity: str = "error") -> str:
+    """The markdown table of the study in mm, failures marked.
+
+    ``quantity``: the RMS tracking error (``"error"``), or the RMS deviation from the
+    continuous run's path (``"deviation"``).
+    """
     grid = study["grid"]
     rates = grid["rates"]
     delays = [d for d in grid["delays"] if d > 0]
@@ -136,7 +153,8 @@ def table(study: dict[str, Any]) -> str:
                 if (r["plant"], r["law"], r["rate"], r["delay"]) == (plant, law, rate, delay):
                     if r["diverged"]:
                         return "diverged"
-                    text = f"{r['error'] * 1e3:.1f}"
+                    value = r[quantity] * 1e3
+                    text = f"{value:.1f}" if quantity == "error" else f"{value:.2g}"
                     return f"**{text}** ✗" if r["failed"] else text
             return "-"
 
@@ -146,7 +164,8 @@ def table(study: dict[str, Any]) -> str:
             [plant, law, cell(None)] + [cell(r) for r in rates]
             + [cell(study["delay_rate"], d) for d in delays]
             + ["none" if works is None else f"{works:g} Hz",
-               "none" if tolerates is None else f"{tolerates * 1e3:g} ms"]) + " |")
+               "none" if tolerates is None else "no delay" if tolerates == 0
+               else f"{tolerates * 1e3:g} ms"]) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -167,24 +186,29 @@ def figure(study: dict[str, Any], path: Path) -> None:
                     (lambda r: r["rate"], lambda r: r["rate"] is not None and r["delay"] == 0),
                     (lambda r: r["delay"] * 1e3, lambda r: r["rate"] == study["delay_rate"]))):
                 points = sorted((x_of(r), r) for r in mine if pick(r))
-                ok = [(x, r["error"] * 1e3) for x, r in points if not r["diverged"]]
+                # a zero deviation (a law without torque) has no place on a log axis
+                ok = [(x, r["deviation"] * 1e3) for x, r in points
+                      if not r["diverged"] and r["deviation"]]
+                if not ok:
+                    continue
                 line, = axes[row][col].plot([x for x, _ in ok], [e for _, e in ok], "o-",
                                             label=law, ms=4)
-                bad = [(x, r["error"] * 1e3) for x, r in points if r["failed"]
-                       and not r["diverged"]]
-                if bad:
-                    axes[row][col].plot(*zip(*bad, strict=True), "x", color=line.get_color(),
-                                        ms=10)
+                lost = [x for x, r in points if r["diverged"]]
+                if lost:  # where it diverged: a cross on the panel's floor
+                    axes[row][col].plot(lost, [min(e for _, e in ok)] * len(lost), "x",
+                                        color=line.get_color(), ms=11, mew=2)
         axes[row][0].set_xscale("log")
+        axes[row][0].set_xticks(grid["rates"], [f"{r:g}" for r in grid["rates"]])
+        axes[row][0].minorticks_off()
         axes[row][0].set_xlabel("control rate [Hz] (no delay)")
         axes[row][1].set_xlabel(f"delay [ms] (at {study['delay_rate']:g} Hz)")
         for col in range(2):
             axes[row][col].set_yscale("log")
-            axes[row][col].set_ylabel(f"{plant}: RMS ‖p − p_d(t)‖ [mm]")
+            axes[row][col].set_ylabel(f"{plant}: RMS ‖p − p_continuous‖ [mm]")
             axes[row][col].grid(True, which="both", alpha=0.3)
     axes[0][1].legend(fontsize=8)
-    fig.suptitle(f"each law at a rate (x: error above {study['fail_factor']:g} x its "
-                 f"continuous run; a diverged run is not drawn)")
+    fig.suptitle("each law at a rate: how far its path moves from the continuous law's "
+                 "(x: the run diverged)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -196,8 +220,12 @@ def write_study(study: dict[str, Any], out: Path) -> None:
     clean = json.loads(json.dumps(study, default=float),
                        parse_constant=lambda c: None)
     (out / "rates.json").write_text(json.dumps(clean, indent=2) + "\n", encoding="utf-8")
+    head = (f"({study['grid']['duration']:g} s runs on the {study['engine']} engine; ✗: "
+            f"diverged, or a tracking error above {study['fail_factor']:g} x the continuous "
+            f"run's)")
     (out / "rates.md").write_text(
-        f"RMS tracking error [mm] of every shipped law at a control rate and delay "
-        f"({study['grid']['duration']:g} s runs on the {study['engine']} engine; ✗ above "
-        f"{study['fail_factor']:g} x the continuous run's).\n\n" + table(study), encoding="utf-8")
+        f"RMS tracking error ‖p − p_d(t)‖ [mm] of every shipped law at a control rate and "
+        f"delay {head}.\n\n" + table(study) + "\nRMS deviation ‖p − p_continuous‖ [mm] "
+        "from the same law's continuous run.\n\n" + table(study, "deviation"),
+        encoding="utf-8")
     figure(study, out / "rates.png")
