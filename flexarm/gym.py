@@ -131,8 +131,8 @@ class ElasticArmEnv(gymnasium.Env):  # type: ignore[misc]
         assert sampler is not None
         raw = np.asarray(action, dtype=np.float64)
         if raw.shape != (self.n,) or not np.all(np.isfinite(raw)):
-            raise ControllerError(f"the action is {self.n} finite numbers in [-1, 1], got "
-                                  f"{np.ravel(raw).tolist()}")
+            raise ControllerError(f"the action is {self.n} finite numbers (clipped to "
+                                  f"[-1, 1]), got {np.ravel(raw).tolist()}")
         a = self.torque_bound * np.clip(raw, -1.0, 1.0)
         command = sampler.runtime.step
         sampler.command = ((lambda t, m: command(t, m) + a) if self.action_kind == "residual"

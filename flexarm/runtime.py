@@ -121,23 +121,38 @@ class ControllerRuntime:
     def step(self, t: float, measurement: np.ndarray) -> np.ndarray:
         """The motor torque τ_k [N·m] (n,) for the measurement at t_k [s].
 
+        Each call advances the controller's states by one period T, whatever ``t`` says:
+        call it once per sample, at t_k = k T (a missed deadline is a skipped call, and
+        the states fall one period behind the path).
+
         Args:
             t: the sample's time (the path and reference are read there).
             measurement: [q, q̇, q_m, q̇_m] (4n,) as the sensors give it; with
                 ``velocity = "filtered"`` the velocity entries are not read.
 
         Raises:
-            ControllerError: before :meth:`reset`, or the law returned a non-finite torque.
+            ControllerError: before :meth:`reset`, a time or measurement that is not finite
+                numbers of the right size, or the law returned a non-finite torque.
         """
         loop = self._loop
         if loop is None:
             raise ControllerError("ControllerRuntime.step before reset(q, qm)")
         n = self.plant.n
-        seen = np.array(measurement, dtype=float)
+        if not (isinstance(t, int | float | np.integer | np.floating) and np.isfinite(t)):
+            raise ControllerError(f"ControllerRuntime.step: t must be a finite time [s], got "
+                                  f"{t!r}")
+        try:
+            seen = np.array(measurement, dtype=float)
+        except (TypeError, ValueError):
+            seen = np.full(0, np.nan)
         if seen.shape != (4 * n,):
             raise ControllerError(
                 f"ControllerRuntime.step: the measurement is [q, dq, qm, dqm], {4 * n} numbers "
-                f"for {n} joints, got shape {seen.shape}")
+                f"for {n} joints, got {measurement!r:.80}")
+        read = seen if self._gain is None else np.concatenate([seen[:n], seen[2 * n : 3 * n]])
+        if not np.all(np.isfinite(read)):
+            raise ControllerError(f"ControllerRuntime.step: the measurement at t = {t:g} s is "
+                                  f"not finite: {seen.tolist()}")
         seen = seen.reshape(1, 4 * n)
         if self._gain is not None:  # the positions' filtered backward difference
             positions = np.concatenate([seen[0, :n], seen[0, 2 * n : 3 * n]])

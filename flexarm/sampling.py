@@ -65,10 +65,10 @@ class Sensors:
     """
 
     link_counts: float | tuple[float, ...] | None = parameter(
-        None, "counts/rev", "link encoder resolution (absent: exact)", bound="positive",
+        None, "counts/rev", "link encoder resolution, >= 1 (absent: exact)", bound="positive",
         per="joint", kind="numbers")
     motor_counts: float | tuple[float, ...] | None = parameter(
-        None, "counts/rev", "motor encoder resolution, on q_m (absent: exact)",
+        None, "counts/rev", "motor encoder resolution on q_m, >= 1 (absent: exact)",
         bound="positive", per="joint", kind="numbers")
     velocity: str = parameter("ideal", "", "how velocities are measured",
                               choices=("ideal", "filtered"))

@@ -323,6 +323,10 @@ class Scenario:
                 out["sensors"].check_rate(out["control"])
             except FlexarmError as exc:
                 raise ScenarioError(f"{self._where}: {exc}") from exc
+            given = self.section("sensors")
+            if "velocity_cutoff" in given and given.get("velocity") != "filtered":
+                raise ScenarioError(f"{self._where}: sensors.velocity_cutoff is the filtered "
+                                    f'velocity\'s: give velocity = "filtered" with it')
         return out
 
     def simulation_settings(self) -> SimulationSettings:

@@ -86,7 +86,7 @@ def test_bad_environment_arguments():
         env.step(np.zeros(2))
     env.reset(seed=0)
     for bad in (np.zeros(3), np.array([np.nan, 0.0])):
-        with pytest.raises(ControllerError, match="the action is 2 finite numbers"):
+        with pytest.raises(ControllerError, match=r"the action is 2 finite numbers \(clipped"):
             env.step(bad)
     with pytest.raises(ScenarioError, match="integrates with RK45 between samples"):
         ElasticArmEnv(Scenario({**_scenario(0.05).data, "simulation": {"method": "LSODA"}}))

@@ -246,6 +246,8 @@ BAD = [
                                                    "filtered"),
     ("[sensors]\nlink_counts = 100\n", r"\[sensors\] needs \[control\]"),
     ("[control]\n[sensors]\nlink_counts = 0.5\n", "sensors.link_counts must be >= 1 count"),
+    ("[control]\n[sensors]\nvelocity_cutoff = 50\n",
+     'sensors.velocity_cutoff is the filtered velocity\'s: give velocity = "filtered"'),
     ("[control]\nrate = 1e9\n", r"control.rate 1e\+09 Hz over 0.2 s is 2e\+08 samples of the "
                                  r"controller; at most 1e\+07"),
 ]
@@ -285,6 +287,12 @@ def test_every_shipped_law_steps_in_the_runtime():
         runtime.reset(np.zeros(2), np.zeros(2))
         with pytest.raises(Exception, match=r"the measurement is \[q, dq, qm, dqm\], 8 numbers"):
             runtime.step(0.0, np.zeros(5))
+        with pytest.raises(Exception, match=r"the measurement is \[q, dq, qm, dqm\], 8 numbers"):
+            runtime.step(0.0, "abc")
+        with pytest.raises(Exception, match="t must be a finite time"):
+            runtime.step(float("nan"), np.zeros(8))
+        with pytest.raises(Exception, match="the measurement at t = 0 s is not finite"):
+            runtime.step(0.0, np.full(8, np.nan))
         q = np.array([-0.9272952180016122, 0.2837941092083278])
         runtime.reset(q, q)
         tau = runtime.step(0.0, np.concatenate([q, [0, 0], q, [0, 0]]))

@@ -38,7 +38,7 @@ def test_the_limits_are_the_last_settings_before_the_first_failure():
     assert "| nominal | a | 1000.0 | diverged | 1200.0 | 1000.0 | 1400.0 | **1600.0** ✗ | " \
            "1000 Hz | 1 ms |" in text
     assert "| nominal | b | 2000.0 | 2900.0 | 2200.0 | 2100.0 | **3500.0** ✗ | 2000.0 | " \
-           "250 Hz | 0 ms |" in text
+           "250 Hz | no delay |" in text
 
 
 @pytest.mark.slow
