@@ -22,7 +22,8 @@ an agent and the note's law: a fair comparison.
 * reward: −T (‖p(t_{k+1}) − p_d(t_{k+1})‖² + w ‖τ_k‖²), the time-synchronised tracking
   error [m] and the effort [N·m] weighted by ``effort_weight`` w;
 * an episode ends at the scenario's duration (truncated) or when the run fails
-  (terminated: divergence, a step collapse); the plant is always integrated by RK45
+  (terminated, reward −1, the last observation again, ``info["error"]``: divergence, a
+  step collapse); the plant is always integrated by RK45
   between samples (a scenario with another ``simulation.method`` is refused), without
   ``flexarm simulate``'s move of a stiff run to LSODA; ``reset(seed=s)`` seeds ``[noise]`` with s
   and draws the start's link positions within ±``initial_spread`` rad.
@@ -177,7 +178,6 @@ class ElasticArmEnv(gymnasium.Env):  # type: ignore[misc]
         p_d, v_d = p.blocks.desired(t)
         self._last = np.concatenate([seen, p_d, v_d])
         return self._last.copy()
-
 
 
 def _effort(model: Any) -> np.ndarray:
