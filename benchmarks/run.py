@@ -32,6 +32,7 @@ import json
 import math
 import os
 import platform
+import re
 import subprocess
 import sys
 import tempfile
@@ -442,6 +443,41 @@ def bench_commands() -> dict[str, Any]:
     return numbers
 
 
+#: The tune of the tuning-throughput target (docs/performance.md): the fuzzy law on the
+#: note's arm over its three plants, 20 s runs, 24 trials, 2 workers.
+TUNE_BASELINE = "35e0741"
+TUNE_COMMAND = ["tune", "--scenario", "nominal", "--scenario", "soft", "--scenario",
+                "nonlinear", "--param", "controller.output_gains.position=50:2000:log",
+                "--param", "controller.kv=10:100:log", "--duration", "20", "--trials", "24",
+                "--workers", "2"]
+
+
+def bench_tune() -> dict[str, Any]:
+    """``tune_trials_per_s``: the tune above, this code and TUNE_BASELINE's back to back.
+
+    Trials per second as each command reports it (its trials over the time from the
+    cluster's start-up to the last tell, start-up excluded).
+    """
+    numbers: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        baseline = Path(tmp) / TUNE_BASELINE
+        baseline.mkdir()
+        archive = subprocess.run(["git", "archive", TUNE_BASELINE], cwd=ROOT, check=True,
+                                 capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(baseline)], input=archive, check=True)
+        for label, tree in (("", ROOT), ("baseline_", baseline)):
+            env = {**os.environ, "PYTHONPATH": str(tree)}
+            done = subprocess.run([sys.executable, "-m", "flexarm.cli", *TUNE_COMMAND, "--out",
+                                   f"{label}tune"], check=True, capture_output=True, text=True,
+                                  cwd=tmp, env=env)
+            found = re.search(r"(\d+) trials in ([\d.]+) s \(([\d.]+) trials/s\)", done.stderr)
+            assert found, done.stderr[-2000:]
+            numbers[f"{label}tune_trials_per_s"] = float(found[3])
+            numbers[f"{label}tune_execution_s"] = float(found[2])
+    numbers["tune_speedup"] = numbers["tune_trials_per_s"] / numbers["baseline_tune_trials_per_s"]
+    return numbers
+
+
 def bench_runtime(quick: bool) -> dict[str, Any]:
     """µs per ``ControllerRuntime.step`` of each shipped law; s per simulated s at a rate."""
     from flexarm.runtime import ControllerRuntime
@@ -572,6 +608,12 @@ def main() -> None:
         print(f"  the perturbed 100-run sweep: {numbers['perturbed_sweep_wall_s']:.1f} s, "
               f"{PERTURBED_BASELINE} {numbers['sweep_baseline_perturbed_sweep_wall_s']:.1f} s: "
               f"{numbers['perturbed_sweep_speedup']:.2f}x (target >= 5)")
+    if not quick:
+        numbers.update(bench_tune())
+        print(f"\nthe 24-trial, three-plant tune (20 s runs, 2 workers): "
+              f"{numbers['tune_trials_per_s']:.2f} trials/s, {TUNE_BASELINE} "
+              f"{numbers['baseline_tune_trials_per_s']:.2f} trials/s: "
+              f"{numbers['tune_speedup']:.2f}x (target >= 4)")
     numbers.update(bench_runtime(quick))
     print("\ncontrollers at a rate: one ControllerRuntime.step [us] (a 1 kHz loop has 1000):")
     for kind, us in numbers["runtime_step_us"].items():

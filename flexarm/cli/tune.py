@@ -23,7 +23,7 @@ def register(subparsers: Any) -> None:
         "tune", help="tune gains robustly over several plants (Optuna on Dask, resumable)",
         description="Search the given parameter ranges for the values that minimise an "
                     "objective, judged on every --scenario at once (worst or mean); trials "
-                    "run on Dask, the study is DIR/study.sqlite, and running the same command "
+                    "run on Dask in batches, the study is DIR/study.journal, and running the same command "
                     "again continues it. Writes DIR/best/NAME.toml, trials.csv, report.md, "
                     "history.png and importance.png.",
     )

@@ -2,7 +2,8 @@
 
 * :mod:`.scaling`: the rule that carries the note's gains to another arm and path;
 * :mod:`.spec`: what a tune is (scenarios, parameter ranges, objective, aggregate);
-* :mod:`.runner`: the Optuna study in ``DIR/study.sqlite``, trials on Dask, resumable;
+* :mod:`.runner`: the Optuna study in ``DIR/study.journal``, batches of trials on Dask,
+  resumable;
 * :mod:`.report`: ``best/NAME.toml``, ``trials.csv``, ``report.md``, the figures.
 """
 
@@ -33,7 +34,7 @@ def tune(
     sampler: str = "tpe",
     workers: int | None = None,
     scheduler: str | None = None,
-    in_flight: int | None = None,
+    batch: int | None = None,
     progress: bool = True,
 ) -> TuneResult:
     """Tune parameters of one or several scenarios at once (``flexarm tune`` as a call).
@@ -43,7 +44,7 @@ def tune(
             (``"nominal"``) or TOML paths; each trial runs on all of them.
         params: the ranges: ``{"controller.kv": (10, 100, "log"), ...}``, or
             ``"PATH=LOW:HIGH[:log]"`` strings, or :class:`ParamRange` objects.
-        out: the folder of the study (``study.sqlite``) and the outputs; running again
+        out: the folder of the study (``study.journal``) and the outputs; running again
             with the same definition resumes.
         objective: a metric of ``metrics.json`` (default ``rms_path_error_m``) or
             ``"target:METRIC=VALUE,..."``.
@@ -57,7 +58,8 @@ def tune(
         sampler: ``"tpe"`` or ``"random"``.
         workers: local Dask worker processes (default one per core).
         scheduler: an existing Dask scheduler's address instead.
-        in_flight: trials evaluated at once (default: enough for every worker).
+        batch: trials asked and evaluated at once (default 8, whatever the cluster:
+            the same tune asks the same points on any number of workers).
         progress: a progress bar (trials done, best so far) and a summary on stderr;
             ``False`` for none.
 
@@ -71,7 +73,7 @@ def tune(
                      torque_limit=torque_limit, min_coverage=min_coverage, duration=duration,
                      controller=controller, seed=seed, sampler=sampler)
     return run_tune(spec, Path(out), trials, workers=workers, scheduler=scheduler,
-                    progress=progress, in_flight=in_flight)
+                    progress=progress, batch=batch)
 
 
 __all__ = [

@@ -319,7 +319,7 @@ def _markdown(spec: TuneSpec, trials: list[Any], best: Any, attrs: Mapping[str, 
         lines += ["", "## Infeasible trials", "", "| trials | reason |", "|---|---|"]
         lines += [f"| {n} | {why.replace('|', '/')} |" for why, n in reasons[:15]]
     lines += ["", "Files: `best/*.toml`, `trials.csv`, `history.png`, `importance.png`, "
-              "`study.sqlite` (the Optuna study).", ""]
+              "`study.journal` (the Optuna study).", ""]
     with atomic_path(path) as tmp:
         tmp.write_text("\n".join(lines), encoding="utf-8")
     return path

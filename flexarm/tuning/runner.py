@@ -1,16 +1,19 @@
 """Running a tune: trials of its study (:mod:`flexarm.tuning.study`) evaluated on Dask.
 
-Each trial is asked from the study (ask-and-tell), run on every scenario as Dask tasks of
-the sweeps' worker code (:func:`flexarm.sweep.worker.execute_run`), and told its value
-when the last of its runs is back; several trials are in flight at once, enough to keep
-every worker busy while the client tells and asks (:func:`default_in_flight`).
+Trials are asked in batches (:data:`DEFAULT_BATCH`): every run of a batch (its trials ×
+the scenarios) goes to the workers in one chunk per worker thread, each chunk integrated
+as one batch (:func:`flexarm.sweep.worker.execute_runs`, :func:`flexarm.batch.simulate_many`:
+a run's numbers do not depend on its chunk), and the trials are told in order when the
+last chunk is back. A batch's points come from a sampler seeded with the seed plus the
+finished trials (:func:`flexarm.tuning.study.sampler`), and a batch ends on a multiple of
+the batch size, so that a resumed tune asks the points an uninterrupted one would have.
 
 Resuming is re-running: the study continues up to ``trials`` finished trials (complete
-or infeasible). Optuna writes each tell in one SQLite transaction, so a finished trial
-is stored once or not at all. Trials still running when the tune stops (Ctrl-C, or left
-``RUNNING`` by ``kill -9``) are marked failed with ``interrupted`` and their parameters
-are queued again, so the next run evaluates them first; they do not count as finished.
-A folder holds one tune: a different definition (scenarios, ranges, objective,
+or infeasible). The journal store appends each tell as one fsynced line, so a finished
+trial is stored once or not at all. Trials still running when the tune stops (Ctrl-C, or
+left ``RUNNING`` by ``kill -9``) are marked failed with ``interrupted`` and their
+parameters are queued again, so the next run evaluates them first; they do not count as
+finished. A folder holds one tune: a different definition (scenarios, ranges, objective,
 aggregate, torque limit, duration, controller, seed, sampler) is refused. One process at
 a time may write it (``DIR/.lock``, as for sweeps).
 """
@@ -18,11 +21,12 @@ a time may write it (``DIR/.lock``, as for sweeps).
 from __future__ import annotations
 
 import contextlib
-import math
 import signal
 import sys
 import threading
 import time
+import uuid
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,8 +35,8 @@ from typing import Any
 from flexarm.errors import ClusterError, ScenarioError, Terminated
 from flexarm.scenario import Scenario
 from flexarm.sweep.cluster import Connection, check_main_guard, open_cluster
-from flexarm.sweep.runner import folder_lock, lost_outcome
-from flexarm.sweep.worker import execute_run, payload
+from flexarm.sweep.runner import chunk_size, folder_lock, lost_outcome
+from flexarm.sweep.worker import execute_runs, payload
 from flexarm.tuning.report import trial_status, write_outputs
 from flexarm.tuning.spec import TuneSpec
 from flexarm.tuning.study import (
@@ -44,11 +48,18 @@ from flexarm.tuning.study import (
     open_study,
     optuna_module,
     recover,
+    sampler,
     starting_point,
 )
 
 _KEY_PREFIX = "flexarm-tune-"
-_POLL_S = 0.02  # how often the client looks for finished runs [s]
+_POLL_S = 0.02  # how often the client looks for finished chunks [s]
+#: Trials asked and evaluated at once, whatever the cluster (so that the same tune asks the
+#: same points on one worker or ten): 8 trials of 3 scenarios are two chunks of 12 runs
+#: on two threads, each run costing about a fifth of what it costs alone
+#: (docs/performance.md, "Chunk size"); larger batches make TPE choose from fewer results.
+DEFAULT_BATCH = 8
+_DEPTH = 2  # batches in flight (_execute)
 
 
 @dataclass(frozen=True)
@@ -96,16 +107,6 @@ class TuneResult:
         return self.ran / self.execution_s if self.execution_s > 0 else 0.0
 
 
-def default_in_flight(threads: int, scenarios: int) -> int:
-    """Trials in flight: enough runs for every worker thread, plus one trial queued.
-
-    With one scenario and two workers that is three trials; with three scenarios and two
-    workers two (six runs). The extra trial keeps the workers busy while the client tells
-    a result and asks the next point; more would make TPE choose from staler results.
-    """
-    return math.ceil(max(threads, 1) / max(scenarios, 1)) + 1
-
-
 def run_tune(
     spec: TuneSpec,
     out: Path,
@@ -113,7 +114,7 @@ def run_tune(
     workers: int | None = None,
     scheduler: str | None = None,
     progress: bool = False,
-    in_flight: int | None = None,
+    batch: int | None = None,
 ) -> TuneResult:
     """Run (or resume) a tune into ``out``; write its outputs (:mod:`.report`).
 
@@ -124,7 +125,7 @@ def run_tune(
         workers: local worker processes (default one per core); without ``scheduler``.
         scheduler: address of an existing Dask scheduler (``tcp://HOST:PORT``).
         progress: a tqdm bar (trials done, best so far) and a summary on stderr.
-        in_flight: trials evaluated at once (default :func:`default_in_flight`).
+        batch: trials asked and evaluated at once (default :data:`DEFAULT_BATCH`).
 
     Raises:
         ScenarioError: ``trials`` < 1.
@@ -135,8 +136,8 @@ def run_tune(
     """
     if trials < 1:
         raise ScenarioError(f"--trials must be >= 1, got {trials}")
-    if in_flight is not None and in_flight < 1:
-        raise ScenarioError(f"in_flight must be >= 1, got {in_flight}")
+    if batch is not None and batch < 1:
+        raise ScenarioError(f"batch must be >= 1, got {batch}")
     if workers is not None and scheduler is not None:
         raise ClusterError("give --workers (a local cluster) or --scheduler, not both")
     if scheduler is None:
@@ -165,7 +166,7 @@ def run_tune(
                     if progress:
                         _say(f"tune: running on {description} ({connection.threads} at a time)")
                     ran = _execute(study, spec, connection, trials, need_baseline, progress,
-                                   in_flight)
+                                   batch)
                     execution = time.perf_counter() - clock
         finally:
             files = _write_quietly(write_outputs, study, spec, out)
@@ -210,7 +211,7 @@ def _say(text: str) -> None:
 
 
 class _Open:
-    """A trial in flight: its Optuna trial (None for the baseline) and its outcomes."""
+    """A trial being evaluated: its Optuna trial (None for the baseline) and its outcomes."""
 
     def __init__(self, trial: Any, runs: list[Any]) -> None:
         self.trial = trial
@@ -219,100 +220,145 @@ class _Open:
 
 
 def _execute(study: Any, spec: TuneSpec, connection: Connection, trials: int,
-             need_baseline: bool, progress: bool, in_flight: int | None) -> int:
-    """Ask, run and tell trials until the study has ``trials`` finished ones."""
-    from distributed import as_completed
+             need_baseline: bool, progress: bool, batch: int | None) -> int:
+    """Ask, run and tell batches of trials until the study has ``trials`` finished ones.
+
+    Two batches are in flight: batch b + 2 is asked when batch b has been told, while
+    b + 1 runs, so its points depend on the results of batches up to b and on b + 1's
+    points only (TPE's constant liar), never on which run came back first; the workers
+    meanwhile have b + 1's chunks to run.
+    """
     from tqdm import tqdm
 
     optuna = optuna_module()
-    client = connection.client
     space = distributions(optuna, spec)
-    target = in_flight or default_in_flight(connection.threads, len(spec.bases))
-    finished = len(finished_trials(study))
+    size = batch or DEFAULT_BATCH
+    finished = position = len(finished_trials(study))
     best = best_value(study)
     infeasible = sum(trial_status(t) == "infeasible" for t in finished_trials(study))
-    pending: dict[Any, tuple[_Open, int]] = {}
-    open_trials: dict[int, _Open] = {}
     bar = tqdm(total=trials, initial=min(finished, trials), unit="trial", desc="tune",
                file=sys.stderr, disable=not progress, dynamic_ncols=True)
     ran = 0
-    arrived = as_completed([], loop=client.loop)
-    stack = contextlib.ExitStack()
-
-    def submit(item: _Open, tag: str) -> None:
-        for index, run in enumerate(item.runs):
-            future = client.submit(execute_run, payload(run, False),
-                                   key=f"{_KEY_PREFIX}{tag}-{index}-{run.id}", pure=False)
-            pending[future] = (item, index)
-            arrived.add(future)
-
+    flight: deque[_Batch] = deque()
     received: list[int] = []
+    baseline = [_Open(None, spec.baseline_runs())] if need_baseline else []
     try:
-        stack.enter_context(_deferred_signals(received))
-        if need_baseline:
-            submit(_Open(None, spec.baseline_runs()), "baseline")
-        while True:
-            if received:  # Ctrl-C or SIGTERM arrived: stop here, between two tells
+        with _deferred_signals(received):
+            while True:
+                while len(flight) < _DEPTH and (position < trials or baseline):
+                    # a batch ends on a multiple of its size: the same batches after a resume
+                    count = min(size - position % size, trials - position) if position < trials \
+                        else 0
+                    study.sampler = sampler(optuna, spec, position)
+                    items = []
+                    for _ in range(count):
+                        trial = study.ask(space)
+                        items.append(_Open(trial, spec.runs(trial.params, tag=f"-{trial.number}")))
+                    position += count
+                    flight.append(_Batch(connection, baseline + items))
+                    baseline = []
+                if not flight:
+                    break
+                current = flight[0]
+                current.wait(connection, received)
+                for item in current.items:
+                    judged = evaluate_trial(spec, _done(item))
+                    trial = item.trial
+                    if trial is None:
+                        study.set_user_attr("baseline", judged["scenarios"])
+                        continue
+                    trial.set_user_attr("scenarios", judged["scenarios"])
+                    if judged["reason"] is None:
+                        study.tell(trial, judged["value"])
+                        best = judged["value"] if best is None else min(best, judged["value"])
+                    else:
+                        trial.set_user_attr("infeasible_reason", judged["reason"])
+                        study.tell(trial, state=optuna.trial.TrialState.FAIL)
+                        infeasible += 1
+                    item.trial = None  # told: no longer to be marked interrupted
+                    finished += 1
+                    ran += 1
+                    bar.set_postfix_str(  # before update, which redraws: the last line is final
+                        f"best {'-' if best is None else f'{best:.4g}'}, infeasible "
+                        f"{infeasible}", refresh=False)
+                    bar.update(1)
+                flight.popleft()
+        return ran
+    except BaseException:
+        stopped = [i.trial for b in flight for i in b.items if i.trial is not None]
+        interrupt(study, [t.number for t in stopped], {t.number: t.params for t in stopped})
+        raise
+    finally:
+        for pending in flight:
+            pending.cancel(connection)
+        bar.close()
+
+
+def _done(item: _Open) -> list[dict[str, Any]]:
+    return [o for o in item.outcomes if o is not None]
+
+
+class _Batch:
+    """The runs of a batch of trials on the cluster, one chunk per worker thread.
+
+    Each chunk is integrated as one batch (:func:`flexarm.sweep.worker.execute_runs`);
+    the slots are dealt round-robin, so every chunk gets a share of each scenario (their
+    costs differ).
+    """
+
+    def __init__(self, connection: Connection, items: list[_Open]) -> None:
+        self.items = items
+        slots = [(item, index) for item in items for index in range(len(item.runs))]
+        self.futures: dict[Any, list[tuple[_Open, int]]] = {}
+        if not slots:
+            return
+        count = -(-len(slots) // chunk_size(len(slots), connection.threads))
+        token = uuid.uuid4().hex[:12]
+        for j in range(count):
+            chunk = slots[j::count]
+            future = connection.client.submit(
+                execute_runs, [payload(item.runs[i], False) for item, i in chunk],
+                key=f"{_KEY_PREFIX}{token}-{j}", pure=False)
+            self.futures[future] = chunk
+
+    def wait(self, connection: Connection, received: list[int]) -> None:
+        """Wait for every chunk and fill the outcomes.
+
+        Raises:
+            KeyboardInterrupt, Terminated: a signal arrived meanwhile.
+            ClusterError: an external cluster cancelled a chunk (it was lost).
+        """
+        from distributed import as_completed
+
+        arrived = as_completed(list(self.futures), loop=connection.client.loop)
+        left = len(self.futures)
+        while left:
+            if received:  # Ctrl-C or SIGTERM arrived: stop between two tells
                 raise Terminated if signal.SIGTERM in received else KeyboardInterrupt
-            while len(open_trials) < target and finished + len(open_trials) < trials:
-                trial = study.ask(space)
-                item = _Open(trial, spec.runs(trial.params, tag=f"-{trial.number}"))
-                open_trials[trial.number] = item
-                submit(item, str(trial.number))
-            if not pending:
-                break
             done = arrived.next_batch(block=False)
             if not done:
                 time.sleep(_POLL_S)
             for future in done:
-                if future not in pending:  # a run cancelled by _skip_rest
-                    continue
-                item, index = pending.pop(future)
-                run = item.runs[index]
+                left -= 1
+                chunk = self.futures[future]
                 if future.status == "finished":
-                    outcome = future.result()
+                    outcomes = future.result()
                 elif future.status == "cancelled" and connection.external:
-                    raise ClusterError(f"lost {connection.description} (a run of the tune was "
-                                       "cancelled); the finished trials are kept: run the "
-                                       "same command again to resume")
+                    raise ClusterError(f"lost {connection.description} (a chunk of the tune "
+                                       "was cancelled); the finished trials are kept: run "
+                                       "the same command again to resume")
                 else:
-                    outcome = lost_outcome(run, future)
+                    outcomes = [lost_outcome(item.runs[i], future) for item, i in chunk]
                 future.release()
-                item.outcomes[index] = outcome
-                if outcome["status"] != "done" and item.trial is not None:
-                    _skip_rest(client, pending, item)  # the trial is infeasible already
-                if any(o is None for o in item.outcomes):
-                    continue
-                judged = evaluate_trial(spec, [o for o in item.outcomes if o is not None])
-                if item.trial is None:
-                    study.set_user_attr("baseline", judged["scenarios"])
-                    continue
-                trial = item.trial
-                del open_trials[trial.number]
-                trial.set_user_attr("scenarios", judged["scenarios"])
-                if judged["reason"] is None:
-                    study.tell(trial, judged["value"])
-                    best = judged["value"] if best is None else min(best, judged["value"])
-                else:
-                    trial.set_user_attr("infeasible_reason", judged["reason"])
-                    study.tell(trial, state=optuna.trial.TrialState.FAIL)
-                    infeasible += 1
-                finished += 1
-                ran += 1
-                bar.set_postfix_str(  # before update, which redraws: the last line is final
-                    f"best {'-' if best is None else f'{best:.4g}'}, infeasible {infeasible}, "
-                    f"in flight {len(open_trials)}", refresh=False)
-                bar.update(1)
-        return ran
-    except BaseException:
-        interrupt(study, list(open_trials), {n: o.trial.params for n, o in open_trials.items()})
-        raise
-    finally:
-        stack.close()
-        bar.close()
-        if pending and connection.external:
+                for (item, i), outcome in zip(chunk, outcomes, strict=True):
+                    item.outcomes[i] = outcome
+
+    def cancel(self, connection: Connection) -> None:
+        """Cancel the chunks still pending (the tune stopped)."""
+        rest = [f for f in self.futures if f.status == "pending"]
+        if rest:
             with contextlib.suppress(Exception):
-                client.cancel(list(pending), force=True)
+                connection.client.cancel(rest, force=True)
 
 
 @contextlib.contextmanager
@@ -336,14 +382,3 @@ def _deferred_signals(received: list[int]) -> Iterator[None]:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-
-
-def _skip_rest(client: Any, pending: dict[Any, tuple[_Open, int]], item: _Open) -> None:
-    """Cancel the runs of a trial that one failed run has made infeasible."""
-    rest = [f for f, (other, _) in pending.items() if other is item]
-    for future in rest:
-        _, index = pending.pop(future)
-        item.outcomes[index] = {"status": "skipped", "metrics": None, "error": None}
-    if rest:
-        with contextlib.suppress(Exception):
-            client.cancel(rest)

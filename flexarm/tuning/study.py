@@ -1,4 +1,4 @@
-"""A tune's Optuna study: ``DIR/study.sqlite``, its starting point, a trial's judgement.
+"""A tune's Optuna study: ``DIR/study.journal``, its starting point, a trial's judgement.
 
 :func:`open_study` opens or resumes the study; :func:`starting_point` is the first trial
 (the note's gains carried to the arm); :func:`evaluate_trial` judges a trial from its
@@ -8,6 +8,12 @@ A folder holds one tune: a different definition (scenarios, ranges, objective,
 aggregate, torque limit, duration, controller, seed, sampler) is refused. Trials still
 running when a tune stopped are marked failed with ``interrupted`` and their parameters
 queued again (:func:`interrupt`, :func:`recover`).
+
+The store is Optuna's journal file (``JournalFileBackend``: one JSON line appended and
+fsynced per operation), chosen over its SQLite storage by measurement: ask, a user
+attribute and tell cost 5.8 ms a trial against 38.6 ms on SQLite (48 trials of five
+parameters, TPE; docs/performance.md). A line torn by ``kill -9`` in the middle of a write
+was never acknowledged and is cut off when the study is opened again.
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ from flexarm.scenario import Scenario
 from flexarm.tuning.report import trial_status
 from flexarm.tuning.spec import TuneSpec
 
-STUDY_FILE = "study.sqlite"
+STUDY_FILE = "study.journal"
 STUDY_NAME = "flexarm-tune"
 
 
@@ -37,12 +43,14 @@ def optuna_module() -> Any:
     return optuna
 
 
-def _sampler(optuna: Any, spec: TuneSpec, offset: int) -> Any:
-    """The sampler, seeded with the seed plus the trials already in the study.
+def sampler(optuna: Any, spec: TuneSpec, finished: int) -> Any:
+    """The sampler for the trials after ``finished`` finished ones, seeded with their sum.
 
-    A resumed study then does not repeat its first random points.
+    A tune asks its trials in batches and makes a new sampler for each batch
+    (:mod:`flexarm.tuning.runner`), so that a batch's points depend only on the seed and
+    the finished trials: a resumed tune asks the points an uninterrupted one would have.
     """
-    seed = spec.seed + offset
+    seed = spec.seed + finished
     if spec.sampler == "random":
         return optuna.samplers.RandomSampler(seed=seed)
     return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True)
@@ -54,22 +62,7 @@ def open_study(folder: Path, spec: TuneSpec, create: bool = True) -> Any:
     Raises:
         ExportError: the folder holds another tune, or the store cannot be opened.
     """
-    optuna = optuna_module()
-    path = Path(folder) / STUDY_FILE
-    if not create and not path.is_file():
-        raise ExportError(f"{folder}: no tune ({STUDY_FILE}) in this folder")
-    try:
-        Path(folder).mkdir(parents=True, exist_ok=True)
-        storage = optuna.storages.RDBStorage(f"sqlite:///{path.resolve()}")
-        existing = [s.study_name for s in storage.get_all_studies()]
-        offset = 0
-        if STUDY_NAME in existing:
-            offset = len(storage.get_all_trials(storage.get_study_id_from_name(STUDY_NAME)))
-        study = optuna.create_study(storage=storage, study_name=STUDY_NAME,
-                                    direction="minimize", load_if_exists=True,
-                                    sampler=_sampler(optuna, spec, offset))
-    except Exception as exc:  # sqlalchemy / sqlite errors of a broken file
-        raise ExportError(f"cannot open {path}: {type(exc).__name__}: {exc}") from exc
+    study = load_study(folder, create=create)
     definition = json.loads(json.dumps(spec.definition(), sort_keys=True))
     stored = study.user_attrs.get("definition")
     if stored is None:
@@ -83,6 +76,46 @@ def open_study(folder: Path, spec: TuneSpec, create: bool = True) -> Any:
         raise ExportError(f"{folder} holds another tune (differs in {details}); choose "
                           "another --out, or delete the folder to start over")
     return study
+
+
+def load_study(folder: Path, create: bool = False) -> Any:
+    """The Optuna study in ``folder`` (``DIR/study.journal``), e.g. to read its trials.
+
+    The caller holds the folder (one process at a time writes it, ``DIR/.lock``), so a
+    journal lock left by a killed process is removed and a torn last line cut off.
+
+    Raises:
+        ExportError: no study in the folder (without ``create``), or a broken store.
+    """
+    optuna = optuna_module()
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    path = Path(folder) / STUDY_FILE
+    if not create and not path.is_file():
+        legacy = " (study.sqlite is the store of an older flexarm: run the tune again into " \
+            "a new folder)" \
+            if (Path(folder) / "study.sqlite").is_file() else ""
+        raise ExportError(f"{folder}: no tune ({STUDY_FILE}) in this folder{legacy}")
+    try:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        _repair(path)
+        storage = JournalStorage(JournalFileBackend(str(path.resolve())))
+        return optuna.create_study(storage=storage, study_name=STUDY_NAME,
+                                   direction="minimize", load_if_exists=True)
+    except Exception as exc:  # a broken journal
+        raise ExportError(f"cannot open {path}: {type(exc).__name__}: {exc}") from exc
+
+
+def _repair(path: Path) -> None:
+    """Cut a torn last line off the journal and remove a stale journal lock (kill -9)."""
+    Path(f"{path}.lock").unlink(missing_ok=True)
+    if not path.is_file():
+        return
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        with path.open("r+b") as f:
+            f.truncate(data.rfind(b"\n") + 1)
 
 
 def _short(value: Any) -> str:

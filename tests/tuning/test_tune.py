@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import signal
-import sqlite3
 import subprocess
 import sys
 import time
@@ -25,7 +25,7 @@ from flexarm.scenario import load_scenario  # noqa: E402
 from flexarm.tuning import tune  # noqa: E402
 from flexarm.tuning.report import trial_status  # noqa: E402
 from flexarm.tuning.spec import make_spec, parse_objective  # noqa: E402
-from flexarm.tuning.study import evaluate_trial, finished_trials  # noqa: E402
+from flexarm.tuning.study import evaluate_trial, finished_trials, load_study  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 CLI = "import sys; from flexarm.cli import main; sys.exit(main(sys.argv[1:]))"
@@ -115,9 +115,7 @@ def test_a_tune_on_an_existing_scheduler_is_the_local_tune(tuned, tmp_path, caps
                 "controller.kv=10:100:log", "--trials", "3", "--duration", "16", "--seed",
                 "3", "--scheduler", address, "--out", str(remote)]
         assert main(argv) == 0, capsys.readouterr().err
-    optuna = pytest.importorskip("optuna")
-    study = optuna.load_study(study_name="flexarm-tune",
-                              storage=f"sqlite:///{remote}/study.sqlite")
+    study = load_study(remote)
     there = finished_trials(study)
     assert len(there) == 3
     here = {t.number: t for t in result.study.get_trials()}
@@ -216,12 +214,14 @@ def test_library_params_are_checked_like_the_command_line():
 
 
 def _finished(out: Path) -> int:
+    """Finished trials (complete or failed) in the journal, read as text (no lock taken)."""
     try:
-        with sqlite3.connect(out / "study.sqlite", timeout=5) as db:
-            return db.execute("SELECT count(*) FROM trials WHERE state IN "
-                              "('COMPLETE', 'FAIL')").fetchone()[0]
-    except sqlite3.OperationalError:  # not created yet
+        lines = (out / "study.journal").read_text(encoding="utf-8").splitlines()
+    except FileNotFoundError:  # not created yet
         return 0
+    # Optuna's journal operation 6 sets a trial's state: 1 COMPLETE, 2 PRUNED, 3 FAIL
+    states = [json.loads(line) for line in lines if line.endswith("}")]
+    return sum(1 for op in states if op.get("op_code") == 6 and op.get("state") in (1, 3))
 
 
 def _run_until(argv: list[str], out: Path, count: int, sig: int) -> int:
@@ -248,18 +248,17 @@ def test_ctrl_c_and_kill_9_then_resume_keep_every_finished_trial_once(tmp_path):
     argv = ["tune", "--param", "controller.output_gains.position=50:2000:log", "--param",
             "controller.kv=10:100:log", "--duration", "3", "--workers", "1", "--out", str(out)]
     assert _run_until([*argv, "--trials", "500"], out, 3, signal.SIGINT) == 130
-    optuna = pytest.importorskip("optuna")
-    study = optuna.load_study(study_name="flexarm-tune", storage=f"sqlite:///{out}/study.sqlite")
+    study = load_study(out)
     assert not [t for t in study.get_trials() if t.state.name == "RUNNING"]  # marked at Ctrl-C
     # SIGTERM (a batch scheduler's stop) unwinds the same way, exit 143
     assert _run_until([*argv, "--trials", "500"], out, _finished(out) + 2, signal.SIGTERM) == 143
-    study = optuna.load_study(study_name="flexarm-tune", storage=f"sqlite:///{out}/study.sqlite")
+    study = load_study(out)
     assert not [t for t in study.get_trials() if t.state.name == "RUNNING"]
     first = len(finished_trials(study))
     assert _run_until([*argv, "--trials", "500"], out, first + 3, signal.SIGKILL) == -9
     target = _finished(out) + 2
     assert main([*argv, "--trials", str(target)]) == 0
-    study = optuna.load_study(study_name="flexarm-tune", storage=f"sqlite:///{out}/study.sqlite")
+    study = load_study(out)
     done = finished_trials(study)
     assert len(done) == target
     interrupted = [t for t in study.get_trials() if trial_status(t) == "interrupted"]
@@ -304,4 +303,35 @@ def test_the_progress_bar_ends_on_the_final_counts(tmp_path, capfd, monkeypatch)
     bars = [line for line in err.replace("\r", "\n").splitlines()
             if line.startswith("tune: ") and ("trial/s" in line or "s/trial" in line)]
     full = [line for line in bars if "2/2" in line]  # every line drawn at 100 %
-    assert full and all("infeasible 2," in line for line in full), bars
+    assert full and all(re.search(r"infeasible 2\b", line) for line in full), bars
+
+
+def test_a_stopped_and_resumed_tune_asks_the_points_of_an_unstopped_one(tmp_path, monkeypatch):
+    """Batches are seeded by their position and asked after the batch two back is told
+    (flexarm.tuning.runner): a stop in the middle and a resume change no point."""
+    from flexarm.tuning import runner
+
+    options = dict(duration=3.0, workers=1, seed=5, batch=3, progress=False)
+    whole = tune(["nominal"], PARAMS, out=tmp_path / "whole", trials=9, **options)
+    wait = runner._Batch.wait
+    calls = []
+
+    def stop_at_the_second(self, connection, received):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return wait(self, connection, received)
+
+    monkeypatch.setattr(runner._Batch, "wait", stop_at_the_second)
+    with pytest.raises(KeyboardInterrupt):
+        tune(["nominal"], PARAMS, out=tmp_path / "stopped", trials=9, **options)
+    monkeypatch.setattr(runner._Batch, "wait", wait)
+    stopped = load_study(tmp_path / "stopped")
+    assert len(finished_trials(stopped)) == 3  # the first batch; the second was in flight
+    resumed = tune(["nominal"], PARAMS, out=tmp_path / "stopped", trials=9, **options)
+
+    def points(study):
+        return [(tuple(sorted(t.params.items())), t.value) for t in finished_trials(study)]
+
+    assert points(resumed.study) == points(whole.study)
+    assert resumed.best_params == whole.best_params
