@@ -66,6 +66,7 @@ nav:
       - Notebooks: notebooks.md
       - Sweeps: sweeps.md
       - Tuning: tuning.md
+      - Benchmark: benchmark.md
       - Beyond the note: beyond.md
       - Errors: errors.md
       - Reproduction: reproduction.md

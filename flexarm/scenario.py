@@ -41,9 +41,12 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from flexarm.arm import Arm
 from flexarm.controllers import CONTROLLERS, Controller
 from flexarm.errors import FlexarmError, ScenarioError, TrajectoryError, UrdfError
+from flexarm.ik import solve_ik
 from flexarm.load import load_arm, urdf_path
 from flexarm.parameters import (
     flat_parameters,
@@ -283,11 +286,32 @@ class Scenario:
         """
         from flexarm.simulate import Run
 
-        return Run(plant if plant is not None else self.build_plant(),
-                   controller if controller is not None else self.build_controller(),
-                   trajectory if trajectory is not None else self.build_trajectory(),
-                   self.simulation_settings(), reference=self.build_reference(),
-                   **self.perturbations(), **self.sampling())
+        plant = plant if plant is not None else self.build_plant()
+        trajectory = trajectory if trajectory is not None else self.build_trajectory()
+        return Run(plant, controller if controller is not None else self.build_controller(),
+                   trajectory, self.simulation_settings(), reference=self.build_reference(),
+                   q0=self.start(plant, trajectory), **self.perturbations(), **self.sampling())
+
+    def start(self, plant: FlexibleJointArm, trajectory: Trajectory) -> np.ndarray | None:
+        """The start configuration of ``arm.start``: the path's first point solved from it.
+
+        ``arm.start`` is the seed of the inverse kinematics (an arm with six or seven
+        joints reaches the first point in many ways, and the default seed may pick a
+        poor one); None without it (the default seed, docs/arms.md).
+
+        Raises:
+            ScenarioError: a seed of the wrong length, or no solution from it.
+        """
+        seed = self.section("arm").get("start")
+        if seed is None:
+            return None
+        if len(seed) != plant.arm.nq:
+            raise ScenarioError(f"{self._where}: arm.start has {len(seed)} angles, the arm "
+                                f"has {plant.arm.nq} joints")
+        try:
+            return solve_ik(plant.arm, trajectory(0.0)[0], np.asarray(seed, dtype=float))
+        except FlexarmError as exc:
+            raise ScenarioError(f"{self._where}: arm.start: {exc}") from exc
 
     def perturbations(self) -> dict[str, Any]:
         """``noise``, ``disturbance`` and ``actuators`` for :func:`flexarm.simulate.simulate`.

@@ -9,6 +9,7 @@ registries by ``joints.model`` and ``controller.kind``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any, cast
 
@@ -28,6 +29,7 @@ TRAJECTORIES = ("square", "circle")
 # The keys of the sections the scenario itself owns: key -> (kind, range, unit). Kinds:
 # "str"; "bool"; "number"; "count" (a whole number >= 1); "point" ([x, y] or [x, y, z]);
 # "vector" ([x, y, z]); "gravity" (true, false or a vector); "strs" (a list of strings);
+# "angles" (a list of numbers, one per joint, checked against the arm when built);
 # "links". Ranges: "" (any), "positive", "nonnegative". The component sections ([joints],
 # [controller], [reference]) take the parameters their classes declare
 # (flexarm.parameters), looked up in the registries by joints.model and controller.kind.
@@ -41,6 +43,7 @@ SECTIONS: dict[str, dict[str, tuple[str, str, str]]] = {
         "allow_outside": ("bool", "", ""),
         "locked_joints": ("strs", "", ""),
         "links": ("links", "", ""),  # {LINK: {mass, length}}: flexarm.urdf.edit.edit_document
+        "start": ("angles", "", "rad"),  # the IK seed of the path's first point
     },
     "joints": {},
     "trajectory": {
@@ -97,6 +100,7 @@ _KIND_TEXT = {
     "gravity": "true, false or [gx, gy, gz] in m/s²",
     "strs": "a list of strings",
     "links": "a table of links, each a table of mass [kg] and length [m]",
+    "angles": "a list of joint angles in rad, one per joint",
 }
 
 
@@ -230,6 +234,12 @@ def _check_value(dotted: str, kind: str, rule: str, value: Any, where: str) -> N
         check_value(value, declared, name, ScenarioError)
         # a count may come as a float of integral value (a sweep's numbers are floats)
         if kind == "count" and not (float(value).is_integer() and value >= 1):
+            raise ScenarioError(f"{name} must be {_KIND_TEXT[kind]}, got {value!r}")
+        return
+    if kind == "angles":
+        if not (isinstance(value, list) and value and all(
+                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                for v in value)):
             raise ScenarioError(f"{name} must be {_KIND_TEXT[kind]}, got {value!r}")
         return
     if kind == "strs":

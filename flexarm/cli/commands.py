@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
 from flexarm import __version__
+from flexarm.cli.benchmark import register as register_benchmark
 from flexarm.cli.rates import register as register_rates
 from flexarm.cli.sweep import register as register_sweep
 from flexarm.cli.tune import register as register_tune
@@ -250,6 +251,7 @@ def _parser() -> argparse.ArgumentParser:
     register_sweep(sub)
     register_tune(sub)
     register_rates(sub)
+    register_benchmark(sub)
     return parser
 
 

@@ -23,9 +23,9 @@ def register(subparsers: Any) -> None:
         "tune", help="tune gains robustly over several plants (Optuna on Dask, resumable)",
         description="Search the given parameter ranges for the values that minimise an "
                     "objective, judged on every --scenario at once (worst or mean); trials "
-                    "run on Dask in batches, the study is DIR/study.journal, and running the same command "
-                    "again continues it. Writes DIR/best/NAME.toml, trials.csv, report.md, "
-                    "history.png and importance.png.",
+                    "run on Dask in batches, the study is DIR/study.journal, and running the "
+                    "same command again continues it. Writes DIR/best/NAME.toml, trials.csv, "
+                    "report.md, history.png and importance.png.",
     )
     tune.add_argument("--scenario", action="append", dest="scenarios", metavar="S",
                       help=f"a built-in scenario ({', '.join(builtin_names())}) or a TOML file; "

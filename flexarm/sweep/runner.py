@@ -43,14 +43,14 @@ _KEY_PREFIX = "flexarm-runs-"
 MAX_CHUNK = 128
 
 
-def chunk_size(runs: int, threads: int) -> int:
-    """Runs per task: at most :data:`MAX_CHUNK`, the same number of chunks on every thread.
+def chunk_size(runs: int, threads: int, largest: int = MAX_CHUNK) -> int:
+    """Runs per task: at most ``largest``, the same number of chunks on every thread.
 
-    ``threads x ceil(runs / (threads x MAX_CHUNK))`` chunks of equal size, so that the
+    ``threads x ceil(runs / (threads x largest))`` chunks of equal size, so that the
     workers finish together (400 runs on 2 threads: 4 chunks of 100).
     """
     threads = max(threads, 1)
-    chunks = threads * -(-runs // (threads * MAX_CHUNK))
+    chunks = threads * -(-runs // (threads * largest))
     return max(1, -(-runs // max(chunks, 1)))
 
 
@@ -237,8 +237,8 @@ def _run_in(
         startup = time.perf_counter() - start
         if progress:
             _say(f"sweep: running on {connection.description} ({connection.threads} at a time)")
-        done, failed, execution = _execute(connection, todo, store, out, keep_timeseries,
-                                           progress)
+        done, failed, execution = store_runs(connection, todo, store, out, keep_timeseries,
+                                             progress)
     summary = SweepSummary(len(runs), skipped_done, skipped_failed, done, failed,
                            connection.description, startup, execution)
     if progress:
@@ -251,25 +251,34 @@ def _say(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
-def _execute(
+def store_runs(
     connection: Connection, todo: list[Run], store: ResultStore, out: Path,
-    keep_timeseries: bool, progress: bool,
+    keep_timeseries: bool | set[str], progress: bool, label: str = "sweep",
+    largest: int = MAX_CHUNK,
 ) -> tuple[int, int, float]:
-    """Submit ``todo``, store results as they come; returns (done, failed, seconds)."""
+    """Submit ``todo`` in chunks, store results as they come; returns (done, failed, s).
+
+    ``keep_timeseries``: for every run, or for the runs whose ids are in the set (the
+    benchmark keeps one draw's); ``label``: the progress bar's name; ``largest``: the
+    most runs in a chunk (:func:`chunk_size`).
+    """
     from distributed import as_completed
     from tqdm import tqdm
 
     client = connection.client
     clock = time.perf_counter()
     pending: dict[Any, list[Run]] = {}
-    bar = tqdm(total=len(todo), unit="run", desc="sweep", file=sys.stderr, disable=not progress,
+    bar = tqdm(total=len(todo), unit="run", desc=label, file=sys.stderr, disable=not progress,
                dynamic_ncols=True)
     done = failed = 0
-    size = chunk_size(len(todo), connection.threads)
+    size = chunk_size(len(todo), connection.threads, largest)
     try:
         for k in range(0, len(todo), size):
             chunk = todo[k : k + size]
-            future = client.submit(execute_runs, [payload(run, keep_timeseries) for run in chunk],
+            keep = [keep_timeseries if isinstance(keep_timeseries, bool)
+                    else run.id in keep_timeseries for run in chunk]
+            tasks = [payload(run, k) for run, k in zip(chunk, keep, strict=True)]
+            future = client.submit(execute_runs, tasks,
                                    key=f"{_KEY_PREFIX}{chunk[0].id}-{len(chunk)}", pure=False)
             pending[future] = chunk
         finished = as_completed(list(pending), loop=client.loop)

@@ -115,6 +115,8 @@ def run_tune(
     scheduler: str | None = None,
     progress: bool = False,
     batch: int | None = None,
+    connection: Connection | None = None,
+    label: str = "tune",
 ) -> TuneResult:
     """Run (or resume) a tune into ``out``; write its outputs (:mod:`.report`).
 
@@ -126,6 +128,9 @@ def run_tune(
         scheduler: address of an existing Dask scheduler (``tcp://HOST:PORT``).
         progress: a tqdm bar (trials done, best so far) and a summary on stderr.
         batch: trials asked and evaluated at once (default :data:`DEFAULT_BATCH`).
+        connection: a cluster already connected (``flexarm benchmark`` runs its tunes on
+            one), instead of ``workers`` or ``scheduler``.
+        label: the progress bar's name (the benchmark's phase).
 
     Raises:
         ScenarioError: ``trials`` < 1.
@@ -160,13 +165,13 @@ def run_tune(
                  f"finished{again}, {max(trials - done_before, 0)} to run")
         try:
             if done_before < trials or need_baseline:
-                with open_cluster(workers, scheduler) as connection:
+                with _cluster(connection, workers, scheduler) as connected:
                     clock = time.perf_counter()  # throughput: trials, not cluster start
-                    description = connection.description
-                    if progress:
-                        _say(f"tune: running on {description} ({connection.threads} at a time)")
-                    ran = _execute(study, spec, connection, trials, need_baseline, progress,
-                                   batch)
+                    description = connected.description
+                    if progress and connection is None:
+                        _say(f"tune: running on {description} ({connected.threads} at a time)")
+                    ran = _execute(study, spec, connected, trials, need_baseline, progress,
+                                   batch, label)
                     execution = time.perf_counter() - clock
         finally:
             files = _write_quietly(write_outputs, study, spec, out)
@@ -177,6 +182,17 @@ def run_tune(
         _say(f"tune: {ran} trials in {execution:.1f} s ({result.throughput:.3f} trials/s); "
              f"{best} -> {out}")
     return result
+
+
+@contextlib.contextmanager
+def _cluster(connection: Connection | None, workers: int | None,
+             scheduler: str | None) -> Iterator[Connection]:
+    """The given connection, or a cluster opened (and closed) here."""
+    if connection is not None:
+        yield connection
+        return
+    with open_cluster(workers, scheduler) as opened:
+        yield opened
 
 
 def _write_quietly(write: Any, study: Any, spec: TuneSpec, out: Path) -> list[Path]:
@@ -220,7 +236,7 @@ class _Open:
 
 
 def _execute(study: Any, spec: TuneSpec, connection: Connection, trials: int,
-             need_baseline: bool, progress: bool, batch: int | None) -> int:
+             need_baseline: bool, progress: bool, batch: int | None, label: str) -> int:
     """Ask, run and tell batches of trials until the study has ``trials`` finished ones.
 
     Two batches are in flight: batch b + 2 is asked when batch b has been told, while
@@ -236,7 +252,7 @@ def _execute(study: Any, spec: TuneSpec, connection: Connection, trials: int,
     finished = position = len(finished_trials(study))
     best = best_value(study)
     infeasible = sum(trial_status(t) == "infeasible" for t in finished_trials(study))
-    bar = tqdm(total=trials, initial=min(finished, trials), unit="trial", desc="tune",
+    bar = tqdm(total=trials, initial=min(finished, trials), unit="trial", desc=label,
                file=sys.stderr, disable=not progress, dynamic_ncols=True)
     ran = 0
     flight: deque[_Batch] = deque()

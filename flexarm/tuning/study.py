@@ -165,30 +165,46 @@ def starting_point(spec: TuneSpec) -> dict[str, dict[str, Any]]:
     declared default, else the middle of the range (geometric for a log range); each
     moved into its range.
     """
+    base = spec.bases[0]
+    out: dict[str, dict[str, Any]] = {}
+    for p in spec.params:
+        value, origin = start_value(base, p.path, (p.low, p.high, p.log))
+        clipped = p.clip(value)
+        if clipped != value:
+            origin += f" ({value:.6g}, moved into the range)"
+        out[p.path] = {"value": clipped, "origin": origin}
+    return out
+
+
+def start_value(base: Scenario, path: str,
+                fallback: tuple[float, float, bool] | None = None) -> tuple[float, str]:
+    """Where a tuned path starts on ``base``, and the origin (:func:`starting_point`).
+
+    ``fallback`` (low, high, log) gives the middle of a range when nothing else does.
+
+    Raises:
+        ScenarioError: no rule, scenario value or default, and no fallback.
+    """
     from flexarm.tuning.scaling import scaled_gains
 
-    base = spec.bases[0]
     try:
         rule = scaled_gains(base)
     except ScenarioError:
         rule = {}
-    out: dict[str, dict[str, Any]] = {}
-    for p in spec.params:
-        origin = "scaling rule"
-        value: Any = rule.get(p.path)
-        if value is None:
-            value, origin = _current(base, p.path), "scenario"
-        if value is None:
-            value = math.sqrt(p.low * p.high) if p.log else (p.low + p.high) / 2
-            origin = "range middle"
-        if isinstance(value, tuple | list):
-            value = math.exp(sum(math.log(v) for v in value) / len(value)) \
-                if all(v > 0 for v in value) else sum(value) / len(value)
-        clipped = p.clip(float(value))
-        if clipped != float(value):
-            origin += f" ({float(value):.6g}, moved into the range)"
-        out[p.path] = {"value": clipped, "origin": origin}
-    return out
+    origin = "scaling rule"
+    value: Any = rule.get(path)
+    if value is None:
+        value, origin = _current(base, path), "scenario"
+    if value is None:
+        if fallback is None:
+            raise ScenarioError(f"{path}: no scaling rule, scenario value or default")
+        low, high, log = fallback
+        value = math.sqrt(low * high) if log else (low + high) / 2
+        origin = "range middle"
+    if isinstance(value, tuple | list):
+        value = math.exp(sum(math.log(v) for v in value) / len(value)) \
+            if all(v > 0 for v in value) else sum(value) / len(value)
+    return float(value), origin
 
 
 def _current(scenario: Scenario, path: str) -> Any:

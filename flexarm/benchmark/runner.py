@@ -1,0 +1,259 @@
+"""Running a benchmark: tune every controller on every arm, then evaluate on held-out draws.
+
+For each arm and controller a tune (:func:`flexarm.tuning.runner.run_tune`, its study in
+``DIR/tunes/ARM/LAW/``) with the same budget, seed and objective (:mod:`.plan`); then
+every controller, tuned and as given, on every held-out condition's draws, stored run by
+run in ``DIR/evaluation/results.sqlite`` (the sweeps' store). Both stores resume: a rerun
+after ``kill -9`` skips what is stored and writes the same report. Everything runs on one
+Dask cluster (``--workers`` or ``--scheduler``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from flexarm.benchmark import plan
+from flexarm.benchmark.arms import ARMS, arm_scenario, torque_limit
+from flexarm.errors import ExportError, ScenarioError
+from flexarm.scenario import Scenario
+from flexarm.sweep.cluster import check_main_guard, open_cluster
+from flexarm.sweep.runner import folder_lock, store_runs
+from flexarm.sweep.spec import Run, plain_data, run_id, source_label
+from flexarm.sweep.store import ResultStore
+from flexarm.tuning.runner import run_tune
+from flexarm.tuning.spec import Objective, TuneSpec
+
+DEFINITION_FILE = "benchmark.json"
+#: The default size (the full benchmark of docs/benchmark.md) and ``--quick``'s.
+BUDGET, DRAWS = 16, 4
+QUICK_BUDGET, QUICK_DRAWS, QUICK_ARMS = 4, 2, ("note",)
+#: The most runs in an evaluation chunk: alike runs (one condition, one law) batch well
+#: up to here, and smaller chunks show progress and balance the workers.
+EVALUATION_CHUNK = 16
+
+
+@dataclass(frozen=True)
+class BenchmarkSpec:
+    """A whole benchmark.
+
+    Attributes:
+        arms: the arms' scenarios (distinct names).
+        entries: the controllers.
+        budget: trials of every tune.
+        draws: draws of every held-out condition.
+        conditions: the held-out conditions (names of :data:`plan.CONDITIONS`).
+        seed: the tunes' sampler seed and the draws' seed.
+    """
+
+    arms: tuple[Scenario, ...]
+    entries: tuple[plan.Entry, ...]
+    budget: int
+    draws: int
+    conditions: tuple[str, ...] = tuple(plan.CONDITIONS)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.budget < 1:
+            raise ScenarioError(f"--budget must be >= 1, got {self.budget}")
+        if self.draws < 2:
+            raise ScenarioError(f"--draws must be >= 2 (an interval needs two), got "
+                                f"{self.draws}")
+        names = [a.name for a in self.arms]
+        if len(set(names)) < len(names):
+            raise ScenarioError(f"--arm: two arms are named alike ({', '.join(names)}); give "
+                                "their scenarios distinct name keys")
+
+    def definition(self) -> dict[str, Any]:
+        """The benchmark as plain data (recorded, and compared on a rerun)."""
+        return {
+            "version": 1,
+            "arms": [{"name": a.name, "content": plain_data(a.data)} for a in self.arms],
+            "controllers": [{"label": e.label, "kind": e.kind, "fixed": dict(e.fixed)}
+                            for e in self.entries],
+            "budget": self.budget, "draws": self.draws,
+            "conditions": list(self.conditions), "seed": self.seed,
+            "objective": plan.OBJECTIVE, "min_coverage": plan.MIN_COVERAGE,
+            "range_factor": plan.RANGE_FACTOR, "training_draws": plan.TRAINING_DRAWS,
+            "draw_sigma": plan.DRAW_SIGMA,
+        }
+
+
+def make_spec(arms: Sequence[Any] | None = None, controllers: Sequence[str] | None = None,
+              budget: int | None = None, draws: int | None = None, quick: bool = False,
+              seed: int = 0) -> BenchmarkSpec:
+    """A :class:`BenchmarkSpec` from the command's options (defaults: module constants)."""
+    arms = list(arms) if arms else list(QUICK_ARMS if quick else ARMS)
+    return BenchmarkSpec(
+        tuple(arm_scenario(a) for a in arms), tuple(plan.entries(
+            list(controllers) if controllers else None)),
+        budget or (QUICK_BUDGET if quick else BUDGET), draws or (QUICK_DRAWS if quick else DRAWS),
+        seed=seed)
+
+
+@dataclass
+class Tuned:
+    """The tune of one controller on one arm (what the report reads)."""
+
+    arm: str
+    label: str
+    ranges: list[dict[str, Any]]
+    start: dict[str, float] = field(default_factory=dict)
+    gains: dict[str, float] | None = None
+    value: float | None = None
+    trial: int | None = None
+    feasible: int = 0
+    trials: int = 0
+    history: list[dict[str, Any]] = field(default_factory=list)
+    training: dict[str, Any] = field(default_factory=dict)
+    reason: str | None = None
+
+
+def run_benchmark(spec: BenchmarkSpec, out: Path, workers: int | None = None,
+                  scheduler: str | None = None, progress: bool = True) -> dict[str, Any]:
+    """Run (or resume) ``spec`` into ``out``; write its outputs; return ``results.json``'s data.
+
+    Raises:
+        ExportError: ``out`` holds another benchmark or is in use; ClusterError: no cluster.
+    """
+    from flexarm.benchmark.report import write_outputs
+
+    if workers is not None and scheduler is not None:
+        from flexarm.errors import ClusterError
+
+        raise ClusterError("give --workers (a local cluster) or --scheduler, not both")
+    if scheduler is None:
+        check_main_guard()
+    out = Path(out)
+    clock = time.perf_counter()
+    with folder_lock(out, "benchmark"):
+        _bind(out, spec.definition())
+        with open_cluster(workers, scheduler) as connection:
+            if progress:
+                _say(f"benchmark: {len(spec.arms)} arm(s) x {len(spec.entries)} controllers, "
+                     f"{spec.budget} trials each, {len(spec.conditions)} conditions x "
+                     f"{spec.draws} draws; on {connection.description}")
+            tunes = [_tune(spec, arm, entry, out, connection, progress)
+                     for arm in spec.arms for entry in spec.entries]
+            runs, index, keep = _evaluation_runs(spec, tunes)
+            with ResultStore(out / "evaluation") as store:
+                store.bind({"benchmark": spec.definition(),
+                            "gains": {f"{t.arm}/{t.label}": t.gains for t in tunes}})
+                stored = store.statuses()
+                # alike runs together: a chunk integrates one batch per kind of loop
+                # (sampled, stiff, ...), and its cost is its longest run's
+                todo = sorted((r for r in runs if r.id not in stored),
+                              key=lambda r: (index[r.id][3], index[r.id][1], r.seq))
+                if progress:
+                    _say(f"benchmark: evaluating {len(runs)} runs ({len(runs) - len(todo)} "
+                         "stored)")
+                if todo:
+                    store_runs(connection, todo, store, out / "evaluation", keep, progress,
+                               label="evaluate", largest=EVALUATION_CHUNK)
+                records = {r.id: r for r in store.records()}
+        results = write_outputs(spec, out, tunes, runs, index, records,
+                                time.perf_counter() - clock)
+    if progress:
+        _say(f"benchmark: done in {time.perf_counter() - clock:.0f} s -> {out / 'report.md'}")
+    return results
+
+
+def _bind(out: Path, definition: dict[str, Any]) -> None:
+    """Record the definition, or refuse a folder that holds another benchmark."""
+    path = out / DEFINITION_FILE
+    text = json.dumps(definition, sort_keys=True, indent=1)
+    if path.is_file():
+        if json.loads(path.read_text(encoding="utf-8")) != json.loads(text):
+            raise ExportError(f"{out} holds another benchmark (other arms, controllers, budget, "
+                              "draws or seed); choose another --out, or delete it to start over")
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    path.write_text(text + "\n", encoding="utf-8")
+
+
+def _tune(spec: BenchmarkSpec, arm: Scenario, entry: plan.Entry, out: Path, connection: Any,
+          progress: bool) -> Tuned:
+    """Tune ``entry`` on ``arm``'s training plants (or nothing, for a law without gains)."""
+    base = plan.with_entry(arm, entry)
+    ranges = plan.tuned_ranges(entry, base)
+    tuned = Tuned(arm.name, entry.label, [{"path": r.path, "low": r.low, "high": r.high}
+                                          for r in ranges])
+    if not ranges:
+        tuned.reason = "no gains to tune"
+        return tuned
+    plants = tuple(plan.with_entry(p, entry) for p in plan.training_plants(arm, spec.seed))
+    tune_spec = TuneSpec(plants, ranges, Objective(plan.OBJECTIVE), "worst",
+                         torque_limit=torque_limit(arm), min_coverage=plan.MIN_COVERAGE,
+                         seed=spec.seed)
+    result = run_tune(tune_spec, out / "tunes" / arm.name / entry.label, spec.budget,
+                      connection=connection, progress=progress,
+                      label=f"tune {arm.name}/{entry.label}")
+    tuned.start = dict(result.start)
+    tuned.trials = result.finished
+    best = float("inf")
+    for trial in sorted(result.study.get_trials(deepcopy=False), key=lambda t: t.number):
+        state = trial.state.name
+        if state not in ("COMPLETE", "FAIL") or trial.user_attrs.get("interrupted"):
+            continue
+        value = trial.value if state == "COMPLETE" else None
+        if value is not None:
+            best = min(best, value)
+        tuned.history.append({"trial": trial.number, "value": value,
+                              "best": None if best == float("inf") else best,
+                              "reason": trial.user_attrs.get("infeasible_reason")})
+    tuned.feasible = sum(h["value"] is not None for h in tuned.history)
+    if result.best_params is None:
+        tuned.reason = "no feasible trial"
+    else:
+        tuned.gains, tuned.value, tuned.trial = (dict(result.best_params), result.best_value,
+                                                 result.best_trial)
+        trial = result.study.trials[result.best_trial]
+        tuned.training = trial.user_attrs.get("scenarios", {})
+    return tuned
+
+
+def _evaluation_runs(spec: BenchmarkSpec, tunes: list[Tuned]
+                     ) -> tuple[list[Run], dict[str, tuple[str, str, str, str, int]], set[str]]:
+    """Every evaluation run, its key (arm, controller, variant, condition, draw) by id.
+
+    And the ids whose time series are kept: draw 0 of every controller, tuned (as given
+    where the tune found nothing), for the tracking plots.
+    """
+    runs: list[Run] = []
+    index: dict[str, tuple[str, str, str, str, int]] = {}
+    keep: set[str] = set()
+    by_key = {(t.arm, t.label): t for t in tunes}
+    for arm in spec.arms:
+        for entry in spec.entries:
+            tuned = by_key[(arm.name, entry.label)]
+            given = plan.with_entry(arm, entry)
+            variants = {"given": given}
+            if tuned.gains:
+                variants["tuned"] = plan.set_gains(given, tuned.gains)
+            for variant, scenario in variants.items():
+                for condition in spec.conditions:
+                    for draw in range(spec.draws):
+                        run = _run(plan.condition_scenario(scenario, condition, draw, spec.seed),
+                                   len(runs))
+                        runs.append(run)
+                        index[run.id] = (arm.name, entry.label, variant, condition, draw)
+                        if draw == 0 and variant == ("tuned" if tuned.gains else "given"):
+                            keep.add(run.id)
+    return runs, index, keep
+
+
+def _run(scenario: Scenario, seq: int) -> Run:
+    data = plain_data(scenario.data)
+    source = source_label(scenario)
+    kind = str(data["controller"]["kind"])
+    return Run(id=run_id(source, data, kind, {}), seq=seq, controller=kind, parameters=(),
+               scenario=data, source=source)
+
+
+def _say(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
