@@ -38,7 +38,7 @@ def benchmark(
             objects (default all four; ``quick``: the note's arm).
         controllers: labels of :func:`~flexarm.benchmark.plan.entries` (default every
             registered law and ``fuzzy-type2``).
-        budget: trials of every tune (default 16; ``quick``: 4).
+        budget: trials of every tune (default 32; ``quick``: 4).
         draws: draws of every held-out condition (default 4; ``quick``: 2).
         quick: the small defaults above, for CI and a first look.
         seed: the tunes' sampler seed and the draws' seed.

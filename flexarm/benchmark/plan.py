@@ -31,7 +31,7 @@ from flexarm.tuning.spec import ParamRange
 from flexarm.tuning.study import start_value
 
 #: Each gain is searched over [start / F, start × F], log-uniformly.
-RANGE_FACTOR = 3.0
+RANGE_FACTOR = 10.0
 #: The training plants besides the arm's own joints.
 TRAINING_DRAWS = 2
 #: The spread of a draw: stiffness and motor inertia each times exp(N(0, σ²)), per joint.

@@ -333,9 +333,11 @@ def _tracking(arm: str, label: str, conditions: Sequence[str],
             and timeseries_path(out / "evaluation", run_id).is_file()}
     if not kept:
         return None
-    fig = new_figure(figsize=(3.2 * len(conditions), 3.4))
+    cols = min(len(conditions), 4)
+    rows = -(-len(conditions) // cols)
+    fig = new_figure(figsize=(3.2 * cols, 3.0 * rows + 0.4))
     for j, condition in enumerate(conditions):
-        ax = fig.add_subplot(1, len(conditions), j + 1)
+        ax = fig.add_subplot(rows, cols, j + 1)
         ax.set_title(condition, fontsize=9)
         ax.set_aspect("equal", adjustable="datalim")
         run_id = kept.get(condition)

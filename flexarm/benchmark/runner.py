@@ -26,12 +26,13 @@ from flexarm.sweep.cluster import check_main_guard, open_cluster
 from flexarm.sweep.runner import folder_lock, store_runs
 from flexarm.sweep.spec import Run, plain_data, run_id, source_label
 from flexarm.sweep.store import ResultStore
+from flexarm.tuning.report import trial_status
 from flexarm.tuning.runner import run_tune
 from flexarm.tuning.spec import Objective, TuneSpec
 
 DEFINITION_FILE = "benchmark.json"
 #: The default size (the full benchmark of docs/benchmark.md) and ``--quick``'s.
-BUDGET, DRAWS = 16, 4
+BUDGET, DRAWS = 32, 4
 QUICK_BUDGET, QUICK_DRAWS, QUICK_ARMS = 4, 2, ("note",)
 #: The most runs in an evaluation chunk: alike runs (one condition, one law) batch well
 #: up to here, and smaller chunks show progress and balance the workers.
@@ -197,10 +198,10 @@ def _tune(spec: BenchmarkSpec, arm: Scenario, entry: plan.Entry, out: Path, conn
     tuned.trials = result.finished
     best = float("inf")
     for trial in sorted(result.study.get_trials(deepcopy=False), key=lambda t: t.number):
-        state = trial.state.name
-        if state not in ("COMPLETE", "FAIL") or trial.user_attrs.get("interrupted"):
+        status = trial_status(trial)
+        if status not in ("complete", "infeasible"):
             continue
-        value = trial.value if state == "COMPLETE" else None
+        value = trial.value if status == "complete" else None
         if value is not None:
             best = min(best, value)
         tuned.history.append({"trial": trial.number, "value": value,

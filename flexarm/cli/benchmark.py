@@ -31,7 +31,7 @@ def register(subparsers: Any) -> None:
     bench.add_argument("--controllers", metavar="A,B,...",
                        help="comma-separated controllers (default every law and fuzzy-type2)")
     bench.add_argument("--budget", type=at_least_one, metavar="TRIALS",
-                       help="trials of every tune (default 16, --quick 4)")
+                       help="trials of every tune (default 32, --quick 4)")
     bench.add_argument("--draws", type=at_least_one, metavar="N",
                        help="draws of every held-out condition (default 4, --quick 2)")
     bench.add_argument("--quick", action="store_true",

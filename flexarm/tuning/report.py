@@ -39,10 +39,15 @@ REPORT_METRICS = ("rms_path_error_m", "max_path_error_m", "overshoot_m",
 
 
 def trial_status(trial: Any) -> str:
-    """``complete``, ``infeasible``, ``interrupted``, ``running`` or ``waiting``."""
+    """``complete``, ``infeasible``, ``interrupted``, ``running`` or ``waiting``.
+
+    A trial that ran but broke a constraint (coverage floor, torque limit) is told
+    complete with its value, for the sampler to learn the constraint
+    (:func:`flexarm.tuning.study.sampler`), and is infeasible here.
+    """
     state = trial.state.name
     if state == "COMPLETE":
-        return "complete"
+        return "infeasible" if trial.user_attrs.get("infeasible_reason") else "complete"
     if state == "FAIL":
         return "interrupted" if trial.user_attrs.get("interrupted") else "infeasible"
     return state.lower()
@@ -147,7 +152,8 @@ def _write_csv(spec: TuneSpec, trials: list[Any], path: Path) -> Path:
             per = t.user_attrs.get("scenarios", {})
             origin = t.user_attrs.get("origin") or (
                 f"rerun of {t.user_attrs['rerun_of']}" if "rerun_of" in t.user_attrs else "")
-            row: list[Any] = [t.number, status, "" if t.value is None else repr(t.value),
+            value = "" if t.value is None or status != "complete" else repr(t.value)
+            row: list[Any] = [t.number, status, value,
                               *[repr(t.params[p.path]) if p.path in t.params else ""
                                 for p in spec.params],
                               t.user_attrs.get("infeasible_reason", ""), origin]

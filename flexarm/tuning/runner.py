@@ -284,20 +284,25 @@ def _execute(study: Any, spec: TuneSpec, connection: Connection, trials: int,
                         study.set_user_attr("baseline", judged["scenarios"])
                         continue
                     trial.set_user_attr("scenarios", judged["scenarios"])
+                    for key, value in judged["constraints"].items():
+                        trial.set_constraint(key, value)  # > 0: violated (study.sampler)
                     if judged["reason"] is None:
                         study.tell(trial, judged["value"])
                         best = judged["value"] if best is None else min(best, judged["value"])
                     else:
                         trial.set_user_attr("infeasible_reason", judged["reason"])
-                        study.tell(trial, state=optuna.trial.TrialState.FAIL)
                         infeasible += 1
+                        if judged["constrained_value"] is not None:  # ran: TPE learns from it
+                            study.tell(trial, judged["constrained_value"])
+                        else:
+                            study.tell(trial, state=optuna.trial.TrialState.FAIL)
                     item.trial = None  # told: no longer to be marked interrupted
                     finished += 1
                     ran += 1
-                    bar.set_postfix_str(  # before update, which redraws: the last line is final
-                        f"best {'-' if best is None else f'{best:.4g}'}, infeasible "
-                        f"{infeasible}", refresh=False)
-                    bar.update(1)
+                bar.set_postfix_str(  # before update, which redraws: the last line is final
+                    f"best {'-' if best is None else f'{best:.4g}'}, infeasible "
+                    f"{infeasible}", refresh=False)
+                bar.update(finished - bar.n)  # once a batch: it is told at once
                 flight.popleft()
         return ran
     except BaseException:

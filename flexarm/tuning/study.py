@@ -53,6 +53,10 @@ def sampler(optuna: Any, spec: TuneSpec, finished: int) -> Any:
     seed = spec.seed + finished
     if spec.sampler == "random":
         return optuna.samplers.RandomSampler(seed=seed)
+    # the constraints a trial was told with (Trial.set_constraint, tuning.runner) rank
+    # it: Optuna's TPE puts a trial that breaks one behind every one that does not, and
+    # those by their total violation, so a tune whose start is infeasible (an arm that
+    # cuts the corners) is led towards the feasible region instead of searching at random
     return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True)
 
 
@@ -230,41 +234,54 @@ def evaluate_trial(spec: TuneSpec, outcomes: list[dict[str, Any]]) -> dict[str, 
 
     Returns:
         ``{"value": float | None, "reason": str | None, "scenarios": {name: {"value",
-        "metrics", "error"}}}``.
+        "metrics", "error"}}, "constrained_value": float | None, "constraints": {...}}``:
+        ``value`` only for a feasible trial; ``constrained_value`` also for one that ran
+        but broke the coverage floor or the torque limit; ``constraints`` by name the
+        largest coverage shortfall (floor − coverage) and relative torque excess
+        (peak / limit − 1) over the scenarios, > 0 where violated.
     """
     per: dict[str, Any] = {}
     reasons: list[str] = []
+    broken = False  # a run failed or its objective is undefined: no value at all
     values: list[float] = []
+    coverage_gap, torque_excess = -math.inf, -math.inf
     for base, outcome in zip(spec.bases, outcomes, strict=True):
         name = base.name
         metrics = json.loads(outcome["metrics"]) if outcome.get("metrics") else None
         entry: dict[str, Any] = {"value": None, "metrics": metrics, "error": outcome.get("error")}
-        if outcome.get("status") == "skipped":
-            entry["error"] = "not run: another scenario's run failed"
-        elif outcome.get("status") != "done" or metrics is None:
+        if outcome.get("status") != "done" or metrics is None:
             reasons.append(f"{name}: {outcome.get('error') or 'the run failed'}")
+            broken = True
         else:
             value = spec.objective.value(metrics)
             torque = metrics.get("max_abs_torque_Nm")
             if isinstance(value, str):
                 reasons.append(f"{name}: {value}")
+                broken = True
             else:
                 entry["value"] = value
                 values.append(value)
-            if spec.torque_limit is not None and isinstance(torque, int | float) \
-                    and torque > spec.torque_limit:
-                reasons.append(f"{name}: peak torque {torque:.4g} N·m > --torque-limit "
-                               f"{spec.torque_limit:g} N·m")
+            if spec.torque_limit is not None and isinstance(torque, int | float):
+                torque_excess = max(torque_excess, torque / spec.torque_limit - 1.0)
+                if torque > spec.torque_limit:
+                    reasons.append(f"{name}: peak torque {torque:.4g} N·m > --torque-limit "
+                                   f"{spec.torque_limit:g} N·m")
             coverage = metrics.get("path_coverage")
-            if spec.min_coverage is not None and isinstance(coverage, int | float) \
-                    and coverage < spec.min_coverage:
-                reasons.append(f"{name}: path coverage {coverage:.4g} < --min-coverage "
-                               f"{spec.min_coverage:g}")
+            if spec.min_coverage is not None and isinstance(coverage, int | float):
+                coverage_gap = max(coverage_gap, spec.min_coverage - coverage)
+                if coverage < spec.min_coverage:
+                    reasons.append(f"{name}: path coverage {coverage:.4g} < --min-coverage "
+                                   f"{spec.min_coverage:g}")
         per[name] = entry
     total: float | None = None
-    if not reasons:
+    if not broken:
         total = max(values) if spec.aggregate == "worst" else sum(values) / len(values)
-    return {"value": total, "reason": "; ".join(reasons) or None, "scenarios": per}
+    return {"value": None if reasons else total, "reason": "; ".join(reasons) or None,
+            "scenarios": per,
+            # the objective of a trial that ran but broke a constraint, and the violations
+            "constrained_value": None if broken else total,
+            "constraints": {k: g for k, g in (("coverage", coverage_gap),
+                                              ("torque", torque_excess)) if g != -math.inf}}
 
 
 def best_value(study: Any) -> float | None:

@@ -183,15 +183,35 @@ def test_quick_benchmark_writes_every_output(quick):
         "http://www.w3.org", "")  # offline
 
 
+def _leaves(node):
+    if isinstance(node, dict):
+        for v in node.values():
+            yield from _leaves(v)
+    elif isinstance(node, list):
+        for v in node:
+            yield from _leaves(v)
+    elif isinstance(node, int | float) and not isinstance(node, bool):
+        yield float(node)
+
+
+def _printed_from(text, values):
+    """``text`` is one of ``values`` (or one in mm) printed to its significant digits."""
+    digits = len(text.lstrip("-").split("e")[0].replace(".", "").lstrip("0")) or 1
+    target = float(text)
+    return any(float(f"{v * scale:.{digits}g}") == target
+               for v in values for scale in (1.0, 1e3))
+
+
 @pytest.mark.slow
 def test_every_number_of_the_report_is_in_results_json(quick):
     out, _ = quick
     text = (out / "report.md").read_text()
-    known = set(re.findall(r"-?\d+(?:\.\d+)?(?:e[-+]?\d+)?", (out / "results.json").read_text()))
+    values = set(_leaves(json.loads((out / "results.json").read_text())))
     tables = [line for line in text.splitlines() if line.startswith("| ")]
-    numbers = [n for line in tables for n in re.findall(r"-?\d+(?:\.\d+)?(?:e[-+]?\d+)?", line)]
-    assert numbers
-    missing = [n for n in numbers if n not in known]
+    numbers = [n for line in tables
+               for n in re.findall(r"(?<![\w.])-?\d+(?:\.\d+)?(?:e[-+]?\d+)?", line)]
+    assert len(numbers) > 50
+    missing = [n for n in numbers if not _printed_from(n, values)]
     assert not missing, missing[:20]
 
 
@@ -216,3 +236,18 @@ def test_a_rerun_resumes_and_writes_the_same_report(quick):
     assert main(argv) == 0
     assert (out / "report.md").read_text() == before
     assert main(["benchmark", "--quick", "--controllers", "spong", "--out", str(out)]) == 2
+
+
+@pytest.mark.slow
+def test_a_benchmark_on_a_scheduler_gives_the_local_numbers(tmp_path):
+    """The same cells on an existing Dask scheduler and two workers in other processes
+    as on a local cluster (the passive law: no tune, every condition)."""
+    from loopback import loopback
+
+    argv = ["benchmark", "--arm", "note", "--controllers", "passive", "--draws", "2"]
+    assert main([*argv, "--workers", "1", "--out", str(tmp_path / "local")]) == 0
+    with loopback(tmp_path) as (address, _):
+        assert main([*argv, "--scheduler", address, "--out", str(tmp_path / "remote")]) == 0
+    here = json.loads((tmp_path / "local" / "results.json").read_text())["cells"]
+    there = json.loads((tmp_path / "remote" / "results.json").read_text())["cells"]
+    assert there == here and len(here["note"]["passive"]["given"]) == len(plan.CONDITIONS)

@@ -335,3 +335,17 @@ def test_a_stopped_and_resumed_tune_asks_the_points_of_an_unstopped_one(tmp_path
 
     assert points(resumed.study) == points(whole.study)
     assert resumed.best_params == whole.best_params
+
+
+def test_a_trial_that_breaks_a_constraint_teaches_the_sampler_but_never_wins(tmp_path):
+    """Told complete with its value and its violation (Optuna's constrained TPE ranks it
+    behind every feasible trial), listed infeasible, never the best."""
+    result = tune(["nominal"], PARAMS, out=tmp_path / "c", trials=2, duration=16.0,
+                  workers=1, min_coverage=0.98, progress=False)  # 16 s of a 60 s lap
+    trials = result.study.get_trials()
+    assert [t.state.name for t in trials] == ["COMPLETE", "COMPLETE"]
+    for t in trials:
+        assert t.constraints["coverage"] > 0.98 - 16.0 / 60.0 - 0.05
+        assert trial_status(t) == "infeasible" and "path coverage" in \
+            t.user_attrs["infeasible_reason"]
+    assert result.best_params is None and result.best_value is None
