@@ -26,6 +26,11 @@ BESIDE = ("overshoot_m", "path_coverage", "max_abs_torque_Nm")
 QUESTIONS = (("fuzzy", "pd"), ("fuzzy", "spong"), ("fuzzy-type2", "fuzzy"))
 
 
+def evaluation_folder(out: Path, arm: str, label: str) -> Path:
+    """The store of one arm's and one controller's evaluation runs (and their series)."""
+    return Path(out) / "evaluation" / arm / label
+
+
 def cells(spec: Any, index: Mapping[str, tuple[str, str, str, str, int]],
           records: Mapping[str, Any]) -> dict[str, Any]:
     """``{arm: {controller: {variant: {condition: cell data}}}}`` from the stored runs."""
@@ -47,7 +52,9 @@ def cells(spec: Any, index: Mapping[str, tuple[str, str, str, str, int]],
         c = stats.cell(draws)
         data = {
             "values_m": list(draws), "failed": c.failed, "mean_m": c.mean, "low_m": c.low,
-            "high_m": c.high, "text": stats.interval_text(c),
+            "high_m": c.high,
+            "half_width_m": None if c.mean is None else (c.high - c.low) / 2,  # type: ignore[operator]
+            "text": stats.interval_text(c),
             "beside": {m: _mean([b.get(m) for b in beside[(arm, label, variant, condition)]])
                        for m in BESIDE},
             "errors": errors.get((arm, label, variant, condition), [])[:3],
@@ -328,9 +335,10 @@ def _tracking(arm: str, label: str, conditions: Sequence[str],
               out: Path) -> str | None:
     from flexarm.sweep.runner import timeseries_path
 
+    folder = evaluation_folder(out, arm, label)
     kept = {key[3]: run_id for run_id, key in index.items()
             if key[0] == arm and key[1] == label and key[4] == 0
-            and timeseries_path(out / "evaluation", run_id).is_file()}
+            and timeseries_path(folder, run_id).is_file()}
     if not kept:
         return None
     cols = min(len(conditions), 4)
@@ -344,7 +352,7 @@ def _tracking(arm: str, label: str, conditions: Sequence[str],
         if run_id is None:
             ax.text(0.5, 0.5, "failed", transform=ax.transAxes, ha="center", color="red")
             continue
-        columns = _read_series(timeseries_path(out / "evaluation", run_id))
+        columns = _read_series(timeseries_path(folder, run_id))
         ax.plot(columns["x_d"], columns["y_d"], "k--", lw=0.8)
         ax.plot(columns["x"], columns["y"], lw=1.0)
     fig.suptitle(f"{arm}: {label} (tuned where a tune found gains), draw 0; dashed: p_d")

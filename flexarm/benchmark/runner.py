@@ -3,9 +3,10 @@
 For each arm and controller a tune (:func:`flexarm.tuning.runner.run_tune`, its study in
 ``DIR/tunes/ARM/LAW/``) with the same budget, seed and objective (:mod:`.plan`); then
 every controller, tuned and as given, on every held-out condition's draws, stored run by
-run in ``DIR/evaluation/results.sqlite`` (the sweeps' store). Both stores resume: a rerun
-after ``kill -9`` skips what is stored and writes the same report. Everything runs on one
-Dask cluster (``--workers`` or ``--scheduler``).
+run in ``DIR/evaluation/ARM/LAW/results.sqlite`` (the sweeps' store). The stores resume:
+a rerun after ``kill -9`` skips what is stored and writes the same report, and a rerun
+with other arms or controllers (the same settings) reuses the parts it shares. Everything
+runs on one Dask cluster (``--workers`` or ``--scheduler``).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from typing import Any
 
 from flexarm.benchmark import plan
 from flexarm.benchmark.arms import ARMS, arm_scenario, torque_limit
+from flexarm.benchmark.report import evaluation_folder, write_outputs
 from flexarm.errors import ExportError, ScenarioError
 from flexarm.scenario import Scenario
 from flexarm.sweep.cluster import check_main_guard, open_cluster
@@ -122,8 +124,6 @@ def run_benchmark(spec: BenchmarkSpec, out: Path, workers: int | None = None,
     Raises:
         ExportError: ``out`` holds another benchmark or is in use; ClusterError: no cluster.
     """
-    from flexarm.benchmark.report import write_outputs
-
     if workers is not None and scheduler is not None:
         from flexarm.errors import ClusterError
 
@@ -142,21 +142,12 @@ def run_benchmark(spec: BenchmarkSpec, out: Path, workers: int | None = None,
             tunes = [_tune(spec, arm, entry, out, connection, progress)
                      for arm in spec.arms for entry in spec.entries]
             runs, index, keep = _evaluation_runs(spec, tunes)
-            with ResultStore(out / "evaluation") as store:
-                store.bind({"benchmark": spec.definition(),
-                            "gains": {f"{t.arm}/{t.label}": t.gains for t in tunes}})
-                stored = store.statuses()
-                # alike runs together: a chunk integrates one batch per kind of loop
-                # (sampled, stiff, ...), and its cost is its longest run's
-                todo = sorted((r for r in runs if r.id not in stored),
-                              key=lambda r: (index[r.id][3], index[r.id][1], r.seq))
-                if progress:
-                    _say(f"benchmark: evaluating {len(runs)} runs ({len(runs) - len(todo)} "
-                         "stored)")
-                if todo:
-                    store_runs(connection, todo, store, out / "evaluation", keep, progress,
-                               label="evaluate", largest=EVALUATION_CHUNK)
-                records = {r.id: r for r in store.records()}
+            records: dict[str, Any] = {}
+            for arm in spec.arms:
+                for entry in spec.entries:
+                    part = [r for r in runs if index[r.id][:2] == (arm.name, entry.label)]
+                    records.update(_evaluate(spec, arm, entry, tunes, part, index, keep, out,
+                                             connection, progress))
         results = write_outputs(spec, out, tunes, runs, index, records,
                                 time.perf_counter() - clock)
     if progress:
@@ -164,14 +155,48 @@ def run_benchmark(spec: BenchmarkSpec, out: Path, workers: int | None = None,
     return results
 
 
+def _evaluate(spec: BenchmarkSpec, arm: Scenario, entry: plan.Entry, tunes: list[Tuned],
+              runs: list[Run], index: dict[str, tuple[str, str, str, str, int]],
+              keep: set[str], out: Path, connection: Any, progress: bool) -> dict[str, Any]:
+    """Run what is not stored of one arm's and one controller's evaluation; its records.
+
+    Each (arm, controller) has its own store, bound to the settings, the arm, the
+    controller and its tuned gains: a benchmark folder can grow by arms or controllers,
+    and a rerun with a subset reuses what is there.
+    """
+    folder = evaluation_folder(out, arm.name, entry.label)
+    gains = next(t.gains for t in tunes if (t.arm, t.label) == (arm.name, entry.label))
+    with ResultStore(folder) as store:
+        store.bind({"settings": _settings(spec.definition()), "arm": plain_data(arm.data),
+                    "controller": entry.label, "fixed": dict(entry.fixed), "gains": gains})
+        stored = store.statuses()
+        # alike runs together: a chunk integrates one batch per kind of loop (sampled,
+        # stiff, ...), and its cost is its longest run's
+        todo = sorted((r for r in runs if r.id not in stored),
+                      key=lambda r: (index[r.id][3], index[r.id][2], r.seq))
+        if todo:
+            store_runs(connection, todo, store, folder, keep, progress,
+                       label=f"evaluate {arm.name}/{entry.label}", largest=EVALUATION_CHUNK)
+        return {r.id: r for r in store.records()}
+
+
+def _settings(definition: dict[str, Any]) -> dict[str, Any]:
+    """The definition without its arms and controllers: what a folder must keep."""
+    return {k: v for k, v in definition.items() if k not in ("arms", "controllers")}
+
+
 def _bind(out: Path, definition: dict[str, Any]) -> None:
-    """Record the definition, or refuse a folder that holds another benchmark."""
+    """Record the settings, or refuse a folder that holds a benchmark of other settings.
+
+    Arms and controllers may differ from run to run (each has its own stores).
+    """
     path = out / DEFINITION_FILE
-    text = json.dumps(definition, sort_keys=True, indent=1)
+    text = json.dumps(_settings(definition), sort_keys=True, indent=1)
     if path.is_file():
         if json.loads(path.read_text(encoding="utf-8")) != json.loads(text):
-            raise ExportError(f"{out} holds another benchmark (other arms, controllers, budget, "
-                              "draws or seed); choose another --out, or delete it to start over")
+            raise ExportError(f"{out} holds a benchmark of other settings (budget, draws, "
+                              "seed, conditions or the objective); choose another --out, or "
+                              "delete it to start over")
         return
     out.mkdir(parents=True, exist_ok=True)
     path.write_text(text + "\n", encoding="utf-8")

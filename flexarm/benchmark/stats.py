@@ -87,12 +87,13 @@ def mm(value: float | None) -> str:
 
 
 def interval_text(c: Cell) -> str:
-    """``mean ± half-width`` in mm, or the failures."""
+    """``mean ± half-width`` in mm, or the failures (and the others' mean: no interval)."""
     if c.mean is None:
         return f"failed {c.failed}/{c.failed}"
+    if c.failed:
+        return f"failed {c.failed}/{c.failed + len(c.values)} ({mm(c.mean)} in the others)"
     assert c.low is not None and c.high is not None
-    text = f"{mm(c.mean)} ± {mm((c.high - c.low) / 2)}"
-    return text + (f" (failed {c.failed}/{c.failed + len(c.values)})" if c.failed else "")
+    return f"{mm(c.mean)} ± {mm((c.high - c.low) / 2)}"
 
 
 def verdict(a_name: str, a: Cell, b_name: str, b: Cell, where: str) -> str:

@@ -235,7 +235,14 @@ def test_a_rerun_resumes_and_writes_the_same_report(quick):
     before = (out / "report.md").read_text()
     assert main(argv) == 0
     assert (out / "report.md").read_text() == before
-    assert main(["benchmark", "--quick", "--controllers", "spong", "--out", str(out)]) == 2
+    cells = json.loads((out / "results.json").read_text())["cells"]["note"]
+    # a subset of the controllers reuses their stores (the same settings); other settings
+    # are refused
+    assert main(["benchmark", "--quick", "--controllers", "spong", "--out", str(out)]) == 0
+    subset = json.loads((out / "results.json").read_text())["cells"]["note"]
+    assert subset == {"spong": cells["spong"]}
+    assert main(["benchmark", "--quick", "--draws", "3", "--out", str(out)]) == 2
+    assert main(argv) == 0 and (out / "report.md").read_text() == before
 
 
 @pytest.mark.slow
