@@ -6,6 +6,11 @@ from __future__ import annotations
 import json
 import math
 import re
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
 
 import pytest
 
@@ -245,16 +250,72 @@ def test_a_rerun_resumes_and_writes_the_same_report(quick):
     assert main(argv) == 0 and (out / "report.md").read_text() == before
 
 
+def _short_arm(folder, controller="passive"):
+    """The note's arm on a 10 s, 3 m square: the benchmark's code at a sixth of the cost."""
+    arm = folder / "short.toml"
+    arm.write_text('name = "short"\n[joints]\nmodel = "linear"\nstiffness = 500.0\n'
+                   'motor_inertia = 1.0\n[trajectory]\nkind = "square"\nside = 3.0\n'
+                   'center = [0.0, 0.0]\nduration = 10.0\n[controller]\n'
+                   f'kind = "{controller}"\n')
+    return arm
+
+
 @pytest.mark.slow
 def test_a_benchmark_on_a_scheduler_gives_the_local_numbers(tmp_path):
     """The same cells on an existing Dask scheduler and two workers in other processes
     as on a local cluster (the passive law: no tune, every condition)."""
     from loopback import loopback
 
-    argv = ["benchmark", "--arm", "note", "--controllers", "passive", "--draws", "2"]
+    argv = ["benchmark", "--arm", str(_short_arm(tmp_path)), "--controllers", "passive",
+            "--draws", "2"]
     assert main([*argv, "--workers", "1", "--out", str(tmp_path / "local")]) == 0
     with loopback(tmp_path) as (address, _):
         assert main([*argv, "--scheduler", address, "--out", str(tmp_path / "remote")]) == 0
     here = json.loads((tmp_path / "local" / "results.json").read_text())["cells"]
     there = json.loads((tmp_path / "remote" / "results.json").read_text())["cells"]
-    assert there == here and len(here["note"]["passive"]["given"]) == len(plan.CONDITIONS)
+    assert there == here and len(here["short"]["passive"]["given"]) == len(plan.CONDITIONS)
+
+
+def _stored_runs(folder):
+    """The evaluation runs a benchmark has stored so far under ``folder`` (none yet: 0)."""
+    count = 0
+    for path in folder.glob("evaluation/*/*/results.sqlite"):
+        try:
+            with sqlite3.connect(path, timeout=30) as db:
+                count += db.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
+        except sqlite3.OperationalError:  # its schema is not written yet
+            pass
+    return count
+
+
+@pytest.mark.slow
+def test_kill_9_mid_evaluation_then_a_rerun_writes_the_report_of_an_uninterrupted_one(
+        tmp_path):
+    from loopback import subprocess_env
+
+    argv = ["benchmark", "--arm", str(_short_arm(tmp_path, "spong")), "--controllers",
+            "spong", "--budget", "2", "--draws", "2", "--workers", "2"]
+    assert main([*argv, "--out", str(tmp_path / "whole")]) == 0
+    out = tmp_path / "killed"
+    cli = "import sys; from flexarm.cli import main; sys.exit(main(sys.argv[1:]))"
+    proc = subprocess.Popen([sys.executable, "-c", cli, *argv, "--out", str(out)],
+                            env=subprocess_env(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 600
+        while _stored_runs(out) == 0:
+            assert proc.poll() is None, "the benchmark ended before it could be killed"
+            assert time.monotonic() < deadline, "no evaluation run was stored within 600 s"
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait()
+    partial = _stored_runs(out)
+    assert 1 <= partial < 2 * len(plan.CONDITIONS) * 2, "the kill must land mid-evaluation"
+    assert not (out / "report.md").exists()
+    assert main([*argv, "--out", str(out)]) == 0
+    assert (out / "report.md").read_text() == (tmp_path / "whole" / "report.md").read_text()
+    whole = json.loads((tmp_path / "whole" / "results.json").read_text())
+    resumed = json.loads((out / "results.json").read_text())
+    assert resumed["cells"] == whole["cells"] and resumed["tunes"] == whole["tunes"]
