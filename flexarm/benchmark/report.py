@@ -89,28 +89,32 @@ def verdicts(table: Mapping[str, Any], conditions: Sequence[str]) -> list[dict[s
                 ca = laws[a].get("tuned", {}).get(condition)
                 cb = laws[b].get("tuned", {}).get(condition)
                 if ca is None or cb is None:
+                    untuned = " and ".join(x for x, c in ((a, ca), (b, cb)) if c is None)
                     rows.append({"condition": condition, "order": "untuned",
-                                 "text": f"{condition}: {a} or {b} has no tuned gains "
-                                         "(no feasible trial); no comparison."})
+                                 "text": f"{condition}: {untuned} without tuned gains; no "
+                                         "comparison."})
                     continue
                 x, y = as_cell(ca), as_cell(cb)
                 rows.append({"condition": condition, "order": stats.compare(x, y),
                              "text": stats.verdict(a, x, b, y, condition)})
             count = stats.tally([r["order"] for r in rows if r["order"] != "untuned"])
+            missing = [x for x in (a, b) if not laws[x].get("tuned")]
             out.append({"arm": arm, "a": a, "b": b, "conditions": rows, "tally": count,
-                        "summary": summary(arm, a, b, count, len(rows))})
+                        "summary": summary(arm, a, b, count, len(rows), missing)})
     return out
 
 
-def summary(arm: str, a: str, b: str, count: Mapping[str, int], total: int) -> str:
-    """The summary of one question on one arm, from its tally (:func:`stats.tally`)."""
+def summary(arm: str, a: str, b: str, count: Mapping[str, int], total: int,
+            missing: Sequence[str] = ()) -> str:
+    """The summary of one question on one arm, from its tally (:func:`stats.tally`).
+
+    ``missing``: the controllers of the two whose tune found no feasible trial.
+    """
     lower, higher = count.get("lower", 0), count.get("higher", 0)
     overlap, failed = count.get("overlap", 0), count.get("failed", 0)
-    compared = lower + higher + overlap + failed
-    untuned = total - compared
-    if not compared:
-        return (f"On {arm}, no condition compares tuned {a} with tuned {b}: "
-                f"{untuned} of {total} have no tuned gains (no feasible trial).")
+    if missing:
+        return (f"On {arm}, {' and '.join(missing)} without tuned gains (no feasible trial "
+                f"in the tune): no condition compares tuned {a} with tuned {b}.")
     parts = []
     if lower:
         parts.append(f"{a} tracks better than {b} on {lower}")
@@ -120,10 +124,7 @@ def summary(arm: str, a: str, b: str, count: Mapping[str, int], total: int) -> s
         parts.append(f"they cannot be told apart on {overlap}")
     if failed:
         parts.append(f"failed draws decide {failed}")
-    text = f"On {arm}, both tuned: " + "; ".join(parts) + f" of the {total} conditions"
-    if untuned:
-        text += f" ({untuned} without tuned gains)"
-    return text + "."
+    return f"On {arm}, both tuned: " + "; ".join(parts) + f" of the {total} conditions."
 
 
 def write_outputs(spec: Any, out: Path, tunes: Sequence[Any], runs: Sequence[Any],

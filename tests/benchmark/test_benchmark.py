@@ -64,7 +64,10 @@ def test_verdicts_say_only_what_the_intervals_support():
     # without any tuned gains nothing is claimed
     table["arm"]["pd"] = {"given": table["arm"]["pd"]["tuned"]}
     [v] = report.verdicts(table, conditions)
-    assert v["summary"].startswith("On arm, no condition compares tuned fuzzy with tuned pd")
+    assert v["summary"] == ("On arm, pd without tuned gains (no feasible trial in the tune): "
+                            "no condition compares tuned fuzzy with tuned pd.")
+    assert all(r["text"].endswith(": pd without tuned gains; no comparison.")
+               for r in v["conditions"])
 
 
 def test_the_leaderboard_marks_a_best_only_where_it_separates():
