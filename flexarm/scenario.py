@@ -297,7 +297,7 @@ class Scenario:
 
         ``arm.start`` is the seed of the inverse kinematics (an arm with six or seven
         joints reaches the first point in many ways, and the default seed may pick a
-        poor one); None without it (the default seed, docs/arms.md).
+        poor one); None without it (the default seed; docs/scenarios.md).
 
         Raises:
             ScenarioError: a seed of the wrong length, or no solution from it.

@@ -41,7 +41,8 @@ def benchmark(
         budget: trials of every tune (default 32; ``quick``: 4).
         draws: draws of every held-out condition (default 4; ``quick``: 2).
         quick: the small defaults above, for CI and a first look.
-        seed: the tunes' sampler seed and the draws' seed.
+        seed: the tunes' sampler seed and the joints' draws' (the noise seed is the
+            draw's number).
         workers: local Dask worker processes (default one per core).
         scheduler: an existing Dask scheduler's address instead.
         progress: progress bars with the phase on stderr.

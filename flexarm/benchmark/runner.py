@@ -22,12 +22,13 @@ from typing import Any
 from flexarm.benchmark import plan
 from flexarm.benchmark.arms import ARMS, arm_scenario, torque_limit
 from flexarm.benchmark.report import evaluation_folder, write_outputs
-from flexarm.errors import ExportError, ScenarioError
+from flexarm.errors import ClusterError, ExportError, ScenarioError
+from flexarm.output.results import atomic_path
 from flexarm.scenario import Scenario
 from flexarm.sweep.cluster import check_main_guard, open_cluster
-from flexarm.sweep.runner import folder_lock, store_runs
+from flexarm.sweep.runner import LOST, folder_lock, store_runs
 from flexarm.sweep.spec import Run, plain_data, run_id, source_label
-from flexarm.sweep.store import ResultStore
+from flexarm.sweep.store import ResultStore, RunRecord
 from flexarm.tuning.report import trial_status
 from flexarm.tuning.runner import run_tune
 from flexarm.tuning.spec import Objective, TuneSpec
@@ -90,13 +91,24 @@ class BenchmarkSpec:
 def make_spec(arms: Sequence[Any] | None = None, controllers: Sequence[str] | None = None,
               budget: int | None = None, draws: int | None = None, quick: bool = False,
               seed: int = 0) -> BenchmarkSpec:
-    """A :class:`BenchmarkSpec` from the command's options (defaults: module constants)."""
-    arms = list(arms) if arms else list(QUICK_ARMS if quick else ARMS)
+    """A :class:`BenchmarkSpec` from the command's options (defaults: module constants).
+
+    Each arm is checked here, before any cluster starts: its URDF's effort limits (the
+    torque constraint) and its start pose.
+
+    Raises:
+        ScenarioError: a bad option or arm.
+    """
+    scenarios = tuple(arm_scenario(a) for a in (
+        list(arms) if arms else list(QUICK_ARMS if quick else ARMS)))
+    for arm in scenarios:
+        torque_limit(arm)
+        plant = arm.build_plant()
+        arm.start(plant, arm.build_trajectory())
     return BenchmarkSpec(
-        tuple(arm_scenario(a) for a in arms), tuple(plan.entries(
-            list(controllers) if controllers else None)),
-        budget or (QUICK_BUDGET if quick else BUDGET), draws or (QUICK_DRAWS if quick else DRAWS),
-        seed=seed)
+        scenarios, tuple(plan.entries(list(controllers) if controllers else None)),
+        (QUICK_BUDGET if quick else BUDGET) if budget is None else budget,
+        (QUICK_DRAWS if quick else DRAWS) if draws is None else draws, seed=seed)
 
 
 @dataclass
@@ -125,8 +137,6 @@ def run_benchmark(spec: BenchmarkSpec, out: Path, workers: int | None = None,
         ExportError: ``out`` holds another benchmark or is in use; ClusterError: no cluster.
     """
     if workers is not None and scheduler is not None:
-        from flexarm.errors import ClusterError
-
         raise ClusterError("give --workers (a local cluster) or --scheduler, not both")
     if scheduler is None:
         check_main_guard()
@@ -169,7 +179,8 @@ def _evaluate(spec: BenchmarkSpec, arm: Scenario, entry: plan.Entry, tunes: list
     with ResultStore(folder) as store:
         store.bind({"settings": _settings(spec.definition()), "arm": plain_data(arm.data),
                     "controller": entry.label, "fixed": dict(entry.fixed), "gains": gains})
-        stored = store.statuses()
+        # a run lost with its worker is no failure of the law: it runs again
+        stored = {r.id for r in store.records() if not _lost(r)}
         # alike runs together: a chunk integrates one batch per kind of loop (sampled,
         # stiff, ...), and its cost is its longest run's
         todo = sorted((r for r in runs if r.id not in stored),
@@ -177,7 +188,17 @@ def _evaluate(spec: BenchmarkSpec, arm: Scenario, entry: plan.Entry, tunes: list
         if todo:
             store_runs(connection, todo, store, folder, keep, progress,
                        label=f"evaluate {arm.name}/{entry.label}", largest=EVALUATION_CHUNK)
-        return {r.id: r for r in store.records()}
+        records = {r.id: r for r in store.records()}
+    lost = sum(r.id in records and _lost(records[r.id]) for r in runs)
+    if lost:
+        raise ClusterError(f"{lost} evaluation run(s) of {arm.name}/{entry.label} were lost with "
+                           "their workers; run the same command again to run them (what "
+                           "finished is kept)")
+    return records
+
+
+def _lost(record: RunRecord) -> bool:
+    return record.status == "failed" and str(record.error or "").startswith(LOST)
 
 
 def _settings(definition: dict[str, Any]) -> dict[str, Any]:
@@ -193,13 +214,19 @@ def _bind(out: Path, definition: dict[str, Any]) -> None:
     path = out / DEFINITION_FILE
     text = json.dumps(_settings(definition), sort_keys=True, indent=1)
     if path.is_file():
-        if json.loads(path.read_text(encoding="utf-8")) != json.loads(text):
+        try:
+            bound = json.loads(path.read_text(encoding="utf-8"))
+        except ValueError as exc:
+            raise ExportError(f"{path} is not a benchmark's settings ({exc}); choose another "
+                              "--out, or delete the folder to start over") from exc
+        if bound != json.loads(text):
             raise ExportError(f"{out} holds a benchmark of other settings (budget, draws, "
                               "seed, conditions or the objective); choose another --out, or "
                               "delete it to start over")
         return
     out.mkdir(parents=True, exist_ok=True)
-    path.write_text(text + "\n", encoding="utf-8")
+    with atomic_path(path) as tmp:  # a kill leaves the file whole or absent
+        tmp.write_text(text + "\n", encoding="utf-8")
 
 
 def _tune(spec: BenchmarkSpec, arm: Scenario, entry: plan.Entry, out: Path, connection: Any,

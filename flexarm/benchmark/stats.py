@@ -7,7 +7,8 @@ percentiles would be too coarse). A draw that failed (diverged, left the workspa
 no value: the cell then reports its failures and ranks after every cell without one.
 
 Two cells are told apart only where their intervals do not overlap; every verdict of the
-report is one of :func:`compare`'s three answers, worded by :func:`verdict`.
+report is one of :func:`compare`'s answers (lower, higher, overlap, failed), worded by
+:func:`verdict`.
 """
 
 from __future__ import annotations

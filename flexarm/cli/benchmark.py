@@ -33,10 +33,13 @@ def register(subparsers: Any) -> None:
     bench.add_argument("--budget", type=at_least_one, metavar="TRIALS",
                        help="trials of every tune (default 32, --quick 4)")
     bench.add_argument("--draws", type=at_least_one, metavar="N",
-                       help="draws of every held-out condition (default 4, --quick 2)")
+                       help="draws of every held-out condition, at least 2 (default 4, "
+                       "--quick 2)")
     bench.add_argument("--quick", action="store_true",
                        help="small budget and draws on the note's arm (CI, a first look)")
-    bench.add_argument("--seed", type=int, default=0, help="tunes' and draws' seed (default 0)")
+    bench.add_argument("--seed", type=int, default=0,
+                       help="the tunes' sampler seed and the joints' draws' (default 0; the "
+                       "noise seed is the draw's number)")
     bench.add_argument("--out", type=Path, required=True, help="the benchmark's folder (DIR)")
     add_cluster_options(bench)
     bench.set_defaults(run=_benchmark)

@@ -144,6 +144,10 @@ def _json(text: str) -> dict[str, Any]:
     return dict(json.loads(text))
 
 
+#: How the error of a run lost with its worker begins (not the run's own failure).
+LOST = "the task was lost"
+
+
 def lost_outcome(run: Run, future: Any) -> dict[str, Any]:
     """The outcome of a task Dask could not run (its worker died, ...)."""
     try:
@@ -151,7 +155,7 @@ def lost_outcome(run: Run, future: Any) -> dict[str, Any]:
         error = f"{type(exc).__name__}: {exc}"
     except Exception as other:  # cancelled futures raise here
         error = f"{type(other).__name__}: {other}"
-    return {"status": "failed", "metrics": None, "error": f"the task was lost: {error}",
+    return {"status": "failed", "metrics": None, "error": f"{LOST}: {error}",
             "worker": None}
 
 

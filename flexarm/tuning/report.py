@@ -205,14 +205,21 @@ def _history(spec: TuneSpec, trials: list[Any], attrs: Mapping[str, Any], path: 
 
 
 def importances(study: Any) -> dict[str, float] | str:
-    """Each parameter's importance, or why there is none yet (a str)."""
+    """Each parameter's importance over the feasible trials, or why there is none (a str).
+
+    Optuna counts every COMPLETE trial, and an infeasible one is complete with its value
+    (:func:`flexarm.tuning.study.evaluate_trial`): the feasible ones are copied into a
+    study in memory first, so a stalled arm's low error does not weigh.
+    """
     import optuna
 
     complete = [t for t in study.get_trials(deepcopy=False) if trial_status(t) == "complete"]
     if len(complete) < 2:
         return f"needs at least 2 complete trials, has {len(complete)}"
+    feasible = optuna.create_study(direction="minimize")
+    feasible.add_trials(complete)
     try:
-        return dict(optuna.importance.get_param_importances(study))
+        return dict(optuna.importance.get_param_importances(feasible))
     except (RuntimeError, ValueError) as exc:
         return f"not available: {exc}"
 

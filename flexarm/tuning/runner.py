@@ -5,7 +5,7 @@ the scenarios) goes to the workers in one chunk per worker thread, each chunk in
 as one batch (:func:`flexarm.sweep.worker.execute_runs`, :func:`flexarm.batch.simulate_many`:
 a run's numbers do not depend on its chunk), and the trials are told in order when the
 last chunk is back. A batch's points come from a sampler seeded with the seed plus the
-finished trials (:func:`flexarm.tuning.study.sampler`), and a batch ends on a multiple of
+batch's position (:func:`flexarm.tuning.study.sampler`), and a batch ends on a multiple of
 the batch size, so that a resumed tune asks the points an uninterrupted one would have.
 
 Resuming is re-running: the study continues up to ``trials`` finished trials (complete
@@ -36,6 +36,7 @@ from flexarm.errors import ClusterError, ScenarioError, Terminated
 from flexarm.scenario import Scenario
 from flexarm.sweep.cluster import Connection, check_main_guard, open_cluster
 from flexarm.sweep.runner import chunk_size, folder_lock, lost_outcome
+from flexarm.sweep.variation import rounded
 from flexarm.sweep.worker import execute_runs, payload
 from flexarm.tuning.report import trial_status, write_outputs
 from flexarm.tuning.spec import TuneSpec
@@ -56,8 +57,9 @@ _KEY_PREFIX = "flexarm-tune-"
 _POLL_S = 0.02  # how often the client looks for finished chunks [s]
 #: Trials asked and evaluated at once, whatever the cluster (so that the same tune asks the
 #: same points on one worker or ten): 8 trials of 3 scenarios are two chunks of 12 runs
-#: on two threads, each run costing about a fifth of what it costs alone
-#: (docs/performance.md, "Chunk size"); larger batches make TPE choose from fewer results.
+#: on two threads, each run costing a sixth to a seventh of what it costs alone when the
+#: runs are alike (docs/performance.md, "Tenth pass"); larger batches make TPE choose from
+#: fewer results.
 DEFAULT_BATCH = 8
 _DEPTH = 2  # batches in flight (_execute)
 
@@ -67,7 +69,7 @@ class TuneResult:
     """What a tune found, and what this invocation did.
 
     Attributes:
-        study: the :class:`optuna.Study` (``DIR/study.sqlite``).
+        study: the :class:`optuna.Study` (``DIR/study.journal``).
         spec: the tune.
         folder: the output folder.
         best_params: the best feasible trial's parameters (rounded as run), or None.
@@ -208,7 +210,7 @@ def _result(study: Any, spec: TuneSpec, out: Path, ran: int, execution: float,
             description: str, files: list[Path]) -> TuneResult:
     complete = [t for t in study.get_trials(deepcopy=False) if trial_status(t) == "complete"]
     best = min(complete, key=lambda t: t.value) if complete else None
-    params = None if best is None else {p.path: float(best.params[p.path]) for p in spec.params}
+    params = None if best is None else {p.path: rounded(best.params[p.path]) for p in spec.params}
     scenarios = () if params is None else tuple(
         spec.scenario_with(i, params) for i in range(len(spec.bases)))
     start = {k: v["value"] for k, v in study.user_attrs.get("start", {}).items()}

@@ -43,14 +43,15 @@ def optuna_module() -> Any:
     return optuna
 
 
-def sampler(optuna: Any, spec: TuneSpec, finished: int) -> Any:
-    """The sampler for the trials after ``finished`` finished ones, seeded with their sum.
+def sampler(optuna: Any, spec: TuneSpec, position: int) -> Any:
+    """The sampler of the batch asked after ``position`` trials, seeded with seed + position.
 
     A tune asks its trials in batches and makes a new sampler for each batch
-    (:mod:`flexarm.tuning.runner`), so that a batch's points depend only on the seed and
-    the finished trials: a resumed tune asks the points an uninterrupted one would have.
+    (:mod:`flexarm.tuning.runner`), so that a batch's points depend only on the seed, its
+    position and the trials told before it: a resumed tune asks the points an
+    uninterrupted one would have.
     """
-    seed = spec.seed + finished
+    seed = spec.seed + position
     if spec.sampler == "random":
         return optuna.samplers.RandomSampler(seed=seed)
     # the constraints a trial was told with (Trial.set_constraint, tuning.runner) rank
@@ -66,7 +67,7 @@ def open_study(folder: Path, spec: TuneSpec, create: bool = True) -> Any:
     Raises:
         ExportError: the folder holds another tune, or the store cannot be opened.
     """
-    study = load_study(folder, create=create)
+    study = load_study(folder, create=create, repair=True)
     definition = json.loads(json.dumps(spec.definition(), sort_keys=True))
     stored = study.user_attrs.get("definition")
     if stored is None:
@@ -82,28 +83,31 @@ def open_study(folder: Path, spec: TuneSpec, create: bool = True) -> Any:
     return study
 
 
-def load_study(folder: Path, create: bool = False) -> Any:
+def load_study(folder: Path, create: bool = False, repair: bool = False) -> Any:
     """The Optuna study in ``folder`` (``DIR/study.journal``), e.g. to read its trials.
 
-    The caller holds the folder (one process at a time writes it, ``DIR/.lock``), so a
-    journal lock left by a killed process is removed and a torn last line cut off.
+    Reading needs no repair (Optuna skips a torn last line) and may run beside a tune;
+    ``repair`` is the writer's (:func:`open_study`, under ``DIR/.lock``): a journal lock
+    left by a killed process is removed and a torn last line cut off before appending.
 
     Raises:
-        ExportError: no study in the folder (without ``create``), or a broken store.
+        ExportError: no study in the folder (without ``create``), a folder of an older
+            flexarm's store (``study.sqlite``), or a broken store.
     """
     optuna = optuna_module()
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
 
     path = Path(folder) / STUDY_FILE
+    if not path.is_file() and (Path(folder) / "study.sqlite").is_file():
+        raise ExportError(f"{folder}: study.sqlite is the store of an older flexarm (this one "
+                          f"keeps {STUDY_FILE}); run the tune again into a new folder")
     if not create and not path.is_file():
-        legacy = " (study.sqlite is the store of an older flexarm: run the tune again into " \
-            "a new folder)" \
-            if (Path(folder) / "study.sqlite").is_file() else ""
-        raise ExportError(f"{folder}: no tune ({STUDY_FILE}) in this folder{legacy}")
+        raise ExportError(f"{folder}: no tune ({STUDY_FILE}) in this folder")
     try:
         Path(folder).mkdir(parents=True, exist_ok=True)
-        _repair(path)
+        if repair:
+            _repair(path)
         storage = JournalStorage(JournalFileBackend(str(path.resolve())))
         return optuna.create_study(storage=storage, study_name=STUDY_NAME,
                                    direction="minimize", load_if_exists=True)
@@ -142,7 +146,7 @@ def finished_trials(study: Any) -> list[Any]:
 def interrupt(study: Any, numbers: list[int], params: Mapping[int, Mapping[str, float]]) -> None:
     """Mark trials interrupted (failed, not finished) and queue their parameters again."""
     optuna = optuna_module()
-    storage = study._storage  # the study's RDBStorage (Optuna has no public accessor)
+    storage = study._storage  # the study's JournalStorage (Optuna has no public accessor)
     study_id = storage.get_study_id_from_name(STUDY_NAME)
     for number in numbers:
         trial_id = storage.get_trial_id_from_study_id_trial_number(study_id, number)

@@ -339,9 +339,12 @@ def test_progress_reports_integration_then_sampling():
 def test_a_long_run_has_bounded_memory_and_a_progress_bar(tmp_path):
     """A 2 400 s run (240 001 samples) peaked at 858 MB; the outputs are now evaluated
     and written in chunks. Measured after: 314-318 MB (docs/simulation.md); the bound is
-    the measured value with a margin for other numpy and matplotlib versions."""
-    code = ("import resource, sys; from flexarm.cli import main; rc = main(sys.argv[1:]); "
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)")
+    the measured value with a margin for other numpy and matplotlib versions. The peak is
+    the process's own (VmHWM): getrusage's ru_maxrss keeps, across exec, the peak of the
+    process that spawned it (this test session's, 480 MB after the benchmark tests)."""
+    code = ("import sys; from flexarm.cli import main; rc = main(sys.argv[1:]); "
+            "print(next(line.split()[1] for line in open('/proc/self/status') "
+            "if line.startswith('VmHWM:'))); sys.exit(rc)")
     proc = subprocess.run([sys.executable, "-c", code, "simulate", "--controller", "pd",
                            "--duration", "2400", "--out", str(tmp_path / "long")],
                           capture_output=True, text=True, timeout=600)

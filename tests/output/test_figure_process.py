@@ -91,10 +91,10 @@ def test_a_second_process_that_fails_otherwise_leaves_the_figure_to_this_one(
 def test_the_second_process_ends_with_the_command():
     """Closed before the run was sent (the run failed): the process is stopped and reaped."""
     figure = FigureProcess(separate=True)
-    pids = child_pids(os.getpid())
-    assert pids
+    pid = figure._process.pid  # only its own: another test's process may still be ending
+    assert pid in child_pids(os.getpid())
     figure.close()
-    assert not child_pids(os.getpid()) & pids
+    assert pid not in child_pids(os.getpid())
 
 
 def test_the_second_process_exits_when_the_command_is_killed():

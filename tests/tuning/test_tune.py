@@ -349,3 +349,36 @@ def test_a_trial_that_breaks_a_constraint_teaches_the_sampler_but_never_wins(tmp
         assert trial_status(t) == "infeasible" and "path coverage" in \
             t.user_attrs["infeasible_reason"]
     assert result.best_params is None and result.best_value is None
+
+
+def test_a_folder_of_an_older_flexarms_store_is_refused(tmp_path):
+    """A study.sqlite folder (before the journal store) is never started over silently."""
+    (tmp_path / "study.sqlite").write_bytes(b"")
+    for create in (False, True):
+        with pytest.raises(ExportError, match="study.sqlite is the store of an older flexarm"):
+            load_study(tmp_path, create=create)
+    assert not (tmp_path / "study.journal").exists()
+
+
+def test_parameter_importance_is_over_the_feasible_trials_only():
+    """Infeasible trials are complete with their value (for the sampler); the importance
+    must not count them: here only x matters among the feasible ones, only y among the
+    infeasible."""
+    import numpy as np
+    import optuna
+
+    from flexarm.tuning.report import importances
+
+    space = {"x": optuna.distributions.FloatDistribution(0, 1),
+             "y": optuna.distributions.FloatDistribution(0, 1)}
+    study = optuna.create_study(direction="minimize")
+    rng = np.random.default_rng(0)
+    for k in range(40):
+        x, y = rng.random(2)
+        infeasible = k % 2 == 1
+        study.add_trial(optuna.trial.create_trial(
+            params={"x": x, "y": y}, distributions=space,
+            value=-100 * y if infeasible else x,
+            user_attrs={"infeasible_reason": "coverage"} if infeasible else {}))
+    found = importances(study)
+    assert isinstance(found, dict) and found["x"] > 0.9 > found["y"]
