@@ -25,7 +25,7 @@ from flexarm.benchmark.report import evaluation_folder, write_outputs
 from flexarm.errors import ClusterError, ExportError, ScenarioError
 from flexarm.output.results import atomic_path
 from flexarm.scenario import Scenario
-from flexarm.sweep.cluster import check_main_guard, open_cluster
+from flexarm.sweep.cluster import check_cluster_choice, open_cluster
 from flexarm.sweep.runner import LOST, folder_lock, store_runs
 from flexarm.sweep.spec import Run, plain_data, run_id, source_label
 from flexarm.sweep.store import ResultStore, RunRecord
@@ -136,10 +136,7 @@ def run_benchmark(spec: BenchmarkSpec, out: Path, workers: int | None = None,
     Raises:
         ExportError: ``out`` holds another benchmark or is in use; ClusterError: no cluster.
     """
-    if workers is not None and scheduler is not None:
-        raise ClusterError("give --workers (a local cluster) or --scheduler, not both")
-    if scheduler is None:
-        check_main_guard()
+    check_cluster_choice(workers, scheduler)
     out = Path(out)
     clock = time.perf_counter()
     with folder_lock(out, "benchmark"):

@@ -210,6 +210,19 @@ def _guarded_lines(tree: ast.Module) -> list[tuple[int, int]]:
     return ranges
 
 
+def check_cluster_choice(workers: int | None, scheduler: str | None) -> None:
+    """Before anything is written: one cluster asked for, and a local one from a guarded script.
+
+    Raises:
+        ClusterError: both ``--workers`` and ``--scheduler``.
+        SystemExit: a local cluster from an unguarded script (:func:`check_main_guard`).
+    """
+    if workers is not None and scheduler is not None:
+        raise ClusterError("give --workers (a local cluster) or --scheduler, not both")
+    if scheduler is None:
+        check_main_guard()
+
+
 def check_main_guard() -> None:
     """Stop a script that would start worker processes from its unguarded top level.
 

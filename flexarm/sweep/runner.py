@@ -27,7 +27,7 @@ from typing import Any
 
 from flexarm.errors import ExportError
 from flexarm.output.results import write_columns
-from flexarm.sweep.cluster import ClusterError, Connection, check_main_guard, open_cluster
+from flexarm.sweep.cluster import ClusterError, Connection, check_cluster_choice, open_cluster
 from flexarm.sweep.spec import Run, SweepSpec
 from flexarm.sweep.store import ResultStore, RunRecord
 from flexarm.sweep.worker import execute_runs, payload
@@ -191,12 +191,9 @@ def run_sweep(
         KeyboardInterrupt: Ctrl-C; the runs stored so far are kept and the cluster (if
             local) is shut down.
     """
-    if workers is not None and scheduler is not None:
-        raise ClusterError("give --workers (a local cluster) or --scheduler, not both")
-    if workers is not None and workers < 1:
+    if workers is not None and scheduler is None and workers < 1:
         raise ClusterError(f"--workers must be >= 1, got {workers}")
-    if scheduler is None:
-        check_main_guard()  # before anything is written
+    check_cluster_choice(workers, scheduler)
     out = Path(out)
     runs = spec.runs()
     created = not out.exists()

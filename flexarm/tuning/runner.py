@@ -34,7 +34,7 @@ from typing import Any
 
 from flexarm.errors import ClusterError, ScenarioError, Terminated
 from flexarm.scenario import Scenario
-from flexarm.sweep.cluster import Connection, check_main_guard, open_cluster
+from flexarm.sweep.cluster import Connection, check_cluster_choice, open_cluster
 from flexarm.sweep.runner import chunk_size, folder_lock, lost_outcome
 from flexarm.sweep.variation import rounded
 from flexarm.sweep.worker import execute_runs, payload
@@ -145,10 +145,7 @@ def run_tune(
         raise ScenarioError(f"--trials must be >= 1, got {trials}")
     if batch is not None and batch < 1:
         raise ScenarioError(f"batch must be >= 1, got {batch}")
-    if workers is not None and scheduler is not None:
-        raise ClusterError("give --workers (a local cluster) or --scheduler, not both")
-    if scheduler is None:
-        check_main_guard()  # before anything is written
+    check_cluster_choice(workers, scheduler)
     out = Path(out)
     ran, execution, description = 0, 0.0, ""
     with folder_lock(out, "tune"):
