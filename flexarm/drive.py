@@ -96,6 +96,16 @@ class Prepared:
             lay = self.blocks.layout
             y[lay.held] = self.sampler.at_cut(cut, y[lay.plant])
 
+    def at_events(self, first: int, states: np.ndarray) -> None:
+        """Events ``first`` .. ``first + c - 1`` passed, in their states (c, d).
+
+        A sampled run's samples inside the pieces (:meth:`flexarm.sampled.Sampler.at_sample`).
+        """
+        if self.sampler is not None:
+            lay = self.blocks.layout
+            for i, x in enumerate(states, start=first):
+                self.sampler.at_sample(int(self.sampler.event_samples[i]), x[lay.plant])
+
 
 def _sampled(p: Prepared, t: np.ndarray, X: np.ndarray, evaluations: int,
              sampler: TermsPass | None = None) -> SimulationResult:
@@ -197,6 +207,12 @@ def integrate(members: Sequence[Prepared], done: Callable[[int, Outcome], None],
                 moved[r] = f"stiff at t = {rows.t[r]:.6g} s"
         for r in watch.collapsed(rows.evaluations, rows.t):
             moved.setdefault(r, f"step collapse at t = {rows.t[r]:.6g} s")
+        for r, first, states in rows.crossed:  # before the cuts: a sample's time comes first
+            if r not in failed:
+                try:
+                    watch.prepared[r].at_events(first, states)
+                except FlexarmError as exc:
+                    failed[r] = exc
         for r in np.flatnonzero(rows.piece != pieces).tolist():
             p = watch.prepared[r]
             if r not in failed:
@@ -245,30 +261,37 @@ def integrate(members: Sequence[Prepared], done: Callable[[int, Outcome], None],
         rows.keep(mask, loop.evaluate)
 
 
-def advance(p: Prepared, loop: ClosedLoop, y: np.ndarray, cut: int) -> np.ndarray:
+def advance(p: Prepared, loop: ClosedLoop, y: np.ndarray, cut: int
+            ) -> tuple[np.ndarray, int, np.ndarray]:
     """The state at the end of piece ``cut`` of a run, from y at its start, by RK45.
 
     The piece alone, as :func:`integrate` integrates it inside the whole run (the
     integrator restarts at every cut, so it gives the same bits): for stepping a run
     piece by piece (:mod:`flexarm.gym`). ``loop`` is the run's own
-    (``ClosedLoop([p.blocks])``).
+    (``ClosedLoop([p.blocks])``). Returns the end state, and the index of the first of
+    the run's events inside the piece and their states (c, d).
 
     Raises:
         SimulationError: the piece diverged or its step collapsed below 10 ulp of t.
     """
     problem = p.problem
-    piece = Problem(y, problem.cuts[cut : cut + 2], [problem.inputs[cut]], np.empty(0),
-                    problem.rtol, problem.atol)
+    a, b = problem.cuts[cut : cut + 2]
+    first, stop = np.searchsorted(problem.events, [a, b])
+    piece = Problem(y, [a, b], [problem.inputs[cut]], np.empty(0), problem.rtol,
+                    problem.atol, problem.events[first:stop])
     rows = Integration([piece], loop.evaluate,
                        lambda r, what, t, x: SimulationError(loop.failure(r, what, t, x)),
                        detect_stiffness=False)
+    states = []
     while True:
         failed: dict[int, Exception] = {}
         finished = rows.attempt(failed)
         if failed:
             raise failed[0]
+        states += [x for _, _, x in rows.crossed]
         if finished:
-            return rows.y[0].copy()
+            return (rows.y[0].copy(), int(first),
+                    np.concatenate(states) if states else np.empty((0, y.size)))
 
 
 def alone(p: Prepared, method: str, reason: str) -> Outcome:

@@ -9,7 +9,8 @@ registers ``flexarm/ElasticArm-v0``::
 One step is one control period T of the scenario's sampled-data loop (``[control]``,
 default 1 kHz; :mod:`flexarm.sampled`): the agent's action sets the command at t_k, the
 plant is integrated to t_{k+1} exactly as ``flexarm simulate`` integrates that run
-(piece by piece, :func:`flexarm.drive.advance`), so with a zero residual an episode is
+(piece by piece, :func:`flexarm.drive.advance`; a t_{k+1} inside a piece is read from
+its dense output once the piece is run), so with a zero residual an episode is
 the scenario's sampled run, bit for bit. The same plant, sensors, delay and path serve
 an agent and the note's law: a fair comparison.
 
@@ -32,6 +33,7 @@ an agent and the note's law: a fair comparison.
 from __future__ import annotations
 
 import dataclasses
+from collections import deque
 from typing import Any
 
 import gymnasium
@@ -119,8 +121,11 @@ class ElasticArmEnv(gymnasium.Env):  # type: ignore[misc]
         assert p.sampler is not None
         self._loop = ClosedLoop([p.blocks])
         self._y = p.problem.y0.copy()
-        p.sampler.reset(np.asarray(p.problem.cuts), self._y[: 4 * self.n])
+        self._x = self._y[: 4 * self.n].copy()  # the plant's state at the last observation
+        p.sampler.reset(np.asarray(p.problem.cuts), self._x)
         self._k, self._cut = 0, 0
+        #: the samples inside the pieces run, not yet stepped: (k, plant state at t_k)
+        self._inside: deque[tuple[int, np.ndarray]] = deque()
         return self._observe(0.0), {"t": 0.0}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -142,23 +147,29 @@ class ElasticArmEnv(gymnasium.Env):  # type: ignore[misc]
         k = self._k + 1
         last = k >= sampler.times.size
         t_next = p.duration if last else float(sampler.times[k])
-        stop = len(cuts) - 1 if last else sampler.sample_cut(k)
         lay = p.blocks.layout
         tau = None
         try:
-            while self._cut < stop:  # the pieces up to t_{k+1}: its sample, or the end
+            if self._inside and self._inside[0][0] == self._k:  # t_k inside the last piece
+                sampler.at_sample(*self._inside.popleft())
+                tau = sampler.last_command.copy()
+            while not self._reached(k, last):  # the pieces up to t_{k+1}, or the end
                 y = self._y
                 y[lay.held] = sampler.at_cut(self._cut, y[lay.plant])
                 if tau is None:
                     tau = sampler.last_command.copy()
-                self._y = advance(p, self._loop, y, self._cut)
+                self._y, first, states = advance(p, self._loop, y, self._cut)
+                self._inside.extend((int(sampler.event_samples[i]), x[lay.plant])
+                                    for i, x in enumerate(states, start=first))
                 self._cut += 1
         except FlexarmError as exc:
             self._p = None
             return self._last.copy(), -1.0, True, False, {"t": float(cuts[self._cut]),
                                                           "error": str(exc)}
         self._k = k
-        x = self._y[: 4 * self.n]
+        # the state at t_{k+1}: a cut's, or a sample's inside the last piece
+        self._x = x = (self._inside[0][1] if self._inside and self._inside[0][0] == k
+                       else self._y[: 4 * self.n])
         error = p.blocks.plant.arm.forward_kinematics(x[: self.n]) - p.blocks.desired(t_next)[0]
         effort = 0.0 if tau is None else float(tau @ tau)
         start = float(sampler.times[k - 1])  # the period just run (the last may be shorter)
@@ -168,11 +179,22 @@ class ElasticArmEnv(gymnasium.Env):  # type: ignore[misc]
             self._p = None  # the run is over: reset() for another
         return observation, reward, False, last, {"t": t_next, "tau": tau}
 
+    def _reached(self, k: int, last: bool) -> bool:
+        """Whether the integration has reached sample k's time (the end when ``last``)."""
+        p = self._p
+        assert p is not None and p.sampler is not None
+        if last:
+            return self._cut == len(p.problem.cuts) - 1
+        cut = p.sampler.sample_cut(k)
+        if cut >= 0:
+            return self._cut == cut
+        return any(i == k for i, _ in self._inside)
+
     def _observe(self, t: float) -> np.ndarray:
         p = self._p
         assert p is not None and p.sampler is not None
         n = self.n
-        seen = p.sampler.measure(t, self._y[: 4 * n])
+        seen = p.sampler.measure(t, self._x)
         if self._positions_only:
             seen = np.concatenate([seen[:n], seen[2 * n : 3 * n]])
         p_d, v_d = p.blocks.desired(t)

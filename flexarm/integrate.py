@@ -7,7 +7,8 @@ Wanner, *Solving ODEs I*, Sec. II.4) with exactly the error control and step-siz
 scipy's ``RK45``: the RMS error norm with scale atol + max(|y|, |y_new|) rtol, the safety
 factor 0.9, the factors 0.2 and 10, no growth after a rejection, the initial step of
 Hairer et al. (scipy's ``select_initial_step``, one extra evaluation), the smallest step
-(10 ulp of t) and the dense output of Shampine (1986) at the output samples.
+(10 ulp of t) and the dense output of Shampine (1986) at the output samples and at the
+events (the times a sampled controller reads the plant, inside the pieces).
 
 Every row has its own t, step size, accepted and rejected steps, pieces (it restarts at
 each cut, as at the corners of a square) with the window its right-hand side reads its
@@ -28,7 +29,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -89,10 +90,12 @@ Fail = Callable[[int, str, float, np.ndarray], Exception]
 
 @dataclass(frozen=True)
 class Problem:
-    """One row's problem: y(0), its pieces, output samples and tolerances.
+    """One row's problem: y(0), its pieces, output samples, events and tolerances.
 
     Piece k runs from ``cuts[k]`` to ``cuts[k + 1]`` and evaluates the right-hand side at
-    times clamped into ``inputs[k]`` (its own side of every switch of its inputs).
+    times clamped into ``inputs[k]`` (its own side of every switch of its inputs). The
+    events (sorted, each inside a piece, never on a cut) are times whose states the
+    caller reads as the integration passes them (:attr:`Integration.crossed`).
     """
 
     y0: np.ndarray
@@ -101,6 +104,7 @@ class Problem:
     samples: np.ndarray
     rtol: float
     atol: float
+    events: np.ndarray = field(default_factory=lambda: np.empty(0))
 
 
 def _row_sums(x: np.ndarray) -> np.ndarray:
@@ -146,7 +150,8 @@ class Integration:
 
     _ROW_FIELDS = ("t", "y", "f", "h_abs", "rtol", "atol", "piece", "end", "low", "high",
                    "final", "starting", "rejected", "evaluations", "steps", "rejections",
-                   "stiff", "nonstiff", "offset", "size", "sample_times", "next_sample")
+                   "stiff", "nonstiff", "offset", "size", "sample_times", "next_sample",
+                   "event_times", "next_event")
 
     def __init__(self, problems: Sequence[Problem], fun: Fun, fail: Fail,
                  tableau: Tableau = DORMAND_PRINCE, detect_stiffness: bool = True) -> None:
@@ -184,13 +189,15 @@ class Integration:
         sizes = [p.samples.size for p in self.problems]
         self.offset = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)
         self.size = np.array(sizes)
-        width = max(sizes) + 1
-        self.sample_times = np.full((rows, width), np.inf)
-        for r, p in enumerate(self.problems):
-            self.sample_times[r, : p.samples.size] = p.samples
+        self.sample_times = _table([p.samples for p in self.problems])
         self.next_sample = np.zeros(rows, dtype=int)
-        self.window = 8  # output samples looked at per step (doubled when a step holds more)
+        # output samples and events looked at per step (doubled when a step holds more)
+        self.window = self.event_window = 8
         self.out = np.empty((sum(sizes), self.y.shape[1]))
+        self.event_times = _table([p.events for p in self.problems])
+        self.next_event = np.zeros(rows, dtype=int)
+        #: the events the last attempt passed: (row, index of its first, states (c, d))
+        self.crossed: list[tuple[int, int, np.ndarray]] = []
 
     def __len__(self) -> int:
         return len(self.problems)
@@ -220,6 +227,7 @@ class Integration:
         """
         tab = self.tableau
         t, y, f = self.t, self.y, self.f
+        self.crossed = []
         start = self.starting
         stepping = ~start
         any_start = bool(start.any())
@@ -309,6 +317,7 @@ class Integration:
             return []
         rows = np.flatnonzero(accept)
         self._dense_samples(rows, K, y, t, t_new, h)
+        self._dense_events(rows, K, y, t, t_new, h)
         if self.detect_stiffness:
             # h ρ = h ‖f(y₇) − f(y₆)‖ / ‖y₇ − y₆‖, the two norms' ratio under one square root
             numerator = _row_sums(np.square(f_new - K[stages - 1]))
@@ -343,36 +352,86 @@ class Integration:
                        t: np.ndarray, t_new: np.ndarray, h: np.ndarray) -> None:
         """Write the output samples inside the accepted steps, by Shampine's dense output.
 
-        scipy's ``RkDenseOutput``: y(t_old + x h) = y_old + h Σ_k Q_k x^(k+1), Q = Kᵀ P. A
-        sample at a cut belongs to the next piece, where it is the start, x = 0.
+        A sample at a cut belongs to the next piece, where it is the start, x = 0; one at
+        the run's end is its end state (:meth:`attempt`), as a piece's end is the next's
+        start (to the bit: Shampine's x = 1 can round otherwise).
         """
-        pointer = self.next_sample[rows]
-        limit = t_new[rows]
-        open_end = (limit == self.end[rows]) & ~self.final[rows]  # the cut is the next piece's
-        last = self.sample_times.shape[1] - 1  # a column of +inf: past every row's samples
-        while True:  # how many samples each step holds: a window of the next ones at once
-            k = np.minimum(pointer + np.arange(self.window)[:, None], last)  # (window, rows)
-            at = self.sample_times[rows, k]
-            # due samples are a prefix of the window (sorted times, +inf after the end)
-            count = ((at < limit) | ((at == limit) & ~open_end)).sum(axis=0)
-            if count.max() < self.window:
-                break
-            self.window *= 2
-        holding = count > 0
-        if not holding.any():
+        open_end = t_new[rows] == self.end[rows]
+        self.window, due = _due(self.sample_times, self.next_sample, rows, t_new[rows],
+                                open_end, self.window)
+        if due is None:
             return
-        rows, pointer, count = rows[holding], pointer[holding], count[holding]
+        rows, pointer, count = due
+        r, k, value = self._dense(rows, pointer, count, self.sample_times, K, y, t, h)
+        self.out[self.offset[r] + k] = value
+        self.next_sample[rows] = pointer + count
+
+    def _dense_events(self, rows: np.ndarray, K: np.ndarray, y: np.ndarray,
+                      t: np.ndarray, t_new: np.ndarray, h: np.ndarray) -> None:
+        """The states at the events inside the accepted steps (:attr:`crossed`)."""
+        self.event_window, due = _due(self.event_times, self.next_event, rows, t_new[rows],
+                                      np.zeros(rows.size, dtype=bool), self.event_window)
+        if due is None:
+            return
+        rows, pointer, count = due
+        _, _, value = self._dense(rows, pointer, count, self.event_times, K, y, t, h)
+        ends = np.cumsum(count)
+        self.crossed = [(int(row), int(first), value[end - c : end]) for row, first, c, end
+                        in zip(rows.tolist(), pointer.tolist(), count.tolist(), ends.tolist(),
+                               strict=True)]
+        self.next_event[rows] = pointer + count
+
+    def _dense(self, rows: np.ndarray, pointer: np.ndarray, count: np.ndarray,
+               times: np.ndarray, K: np.ndarray, y: np.ndarray, t: np.ndarray,
+               h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Shampine's dense output at ``count`` times of each row from its ``pointer``.
+
+        scipy's ``RkDenseOutput``: y(t_old + x h) = y_old + h Σ_k Q_k x^(k+1), Q = Kᵀ P.
+        Returns each value's row, index in the row's times and state, row by row in order.
+        """
         Q = _combine(K[:, rows], self._p)  # (degree, rows, d)
-        which = np.repeat(np.arange(rows.size), count)  # one entry per sample
+        which = np.repeat(np.arange(rows.size), count)  # one entry per time
         first = np.cumsum(count) - count
         k = pointer[which] + np.arange(which.size) - first[which]
         r = rows[which]
         step = h[r]
-        x = ((self.sample_times[r, k] - t[r]) / step)[:, None]
+        x = ((times[r, k] - t[r]) / step)[:, None]
         power = x
         value = Q[0][which] * power
         for q in Q[1:]:
             power = power * x
             value = value + q[which] * power
-        self.out[self.offset[r] + k] = value * step[:, None] + y[r]
-        self.next_sample[rows] = pointer + count
+        return r, k, value * step[:, None] + y[r]
+
+
+def _table(times: Sequence[np.ndarray]) -> np.ndarray:
+    """The rows' sorted times in one table (rows, longest + 1), +inf after each row's."""
+    table = np.full((len(times), max((a.size for a in times), default=0) + 1), np.inf)
+    for r, a in enumerate(times):
+        table[r, : a.size] = a
+    return table
+
+
+def _due(times: np.ndarray, pointer: np.ndarray, rows: np.ndarray, limit: np.ndarray,
+         open_end: np.ndarray, window: int
+         ) -> tuple[int, tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
+    """How many of each row's next times an accepted step reaching ``limit`` holds.
+
+    A time at the limit is due unless ``open_end`` (the cut is the next piece's). Looks at
+    a window of the next times at once, doubled while a step holds all of it. Returns the
+    window, and the rows holding any, their pointers and counts (None if no row holds one).
+    """
+    pointer = pointer[rows]
+    last = times.shape[1] - 1  # a column of +inf: past every row's times
+    while True:
+        k = np.minimum(pointer + np.arange(window)[:, None], last)  # (window, rows)
+        at = times[rows, k]
+        # due times are a prefix of the window (sorted times, +inf after the end)
+        count = ((at < limit) | ((at == limit) & ~open_end)).sum(axis=0)
+        if count.max(initial=0) < window:
+            break
+        window *= 2
+    holding = count > 0
+    if not holding.any():
+        return window, None
+    return window, (rows[holding], pointer[holding], count[holding])

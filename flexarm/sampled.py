@@ -6,11 +6,18 @@ steps (:meth:`flexarm.runtime.ControllerRuntime.step`, the one implementation a 
 would run) and its torque τ_k reaches the motors at t_k + d, where it is held until
 τ_{k+1} arrives. Before τ_0 arrives the motors get no torque.
 
-The plant is integrated with adaptive steps in between, like any run: the samples and
-the arrivals are breakpoints of the integration (cuts, :func:`flexarm.simulate.prepare`),
-and at each cut :meth:`Sampler.at_cut` gives the held torque of the next piece, which
-the integrated state carries (:class:`flexarm.loop.Layout`, ``sampled``). The held
-values at the output samples are recorded on the way (:class:`flexarm.loop.Held`).
+The plant is integrated with adaptive steps in between, like any run: the arrivals are
+breakpoints of the integration (cuts, :func:`flexarm.simulate.prepare`), where the held
+torque jumps, and at each cut :meth:`Sampler.at_cut` gives the held torque of the next
+piece, which the integrated state carries (:class:`flexarm.loop.Layout`, ``sampled``).
+A sample changes nothing the plant's right-hand side reads, so it is not a cut: the
+integrator passes it, and its state comes from the step's dense output
+(:attr:`flexarm.integrate.Integration.crossed`, :meth:`Sampler.at_sample`), as accurate
+as the steps (Shampine's interpolant of the Dormand–Prince steps). Cutting at every
+sample instead would restart the integrator twice a period: twice the evaluations, for
+no accuracy the tolerances ask for (docs/performance.md). A sample on a cut (t = 0, a
+zero delay, a corner) is taken at the cut. The held values at the output samples are
+recorded on the way (:class:`flexarm.loop.Held`).
 """
 
 from __future__ import annotations
@@ -46,6 +53,7 @@ class Sampler:
                  samples: np.ndarray) -> None:
         self.runtime = runtime
         self.n = runtime.plant.n
+        self.duration = duration
         self.perturbations = perturbations
         self.steps = sensors.encoders(self.n)
         period = control.period
@@ -65,8 +73,8 @@ class Sampler:
         self._arrival_from = np.searchsorted(samples, self.arrivals)
 
     def switches(self) -> tuple[float, ...]:
-        """The times the held torque or the controller's state can change [s]."""
-        return tuple(np.concatenate([self.times[1:], self.arrivals]).tolist())
+        """The times the held torque changes [s]: the arrivals (the run's cuts)."""
+        return tuple(self.arrivals.tolist())
 
     def start(self, cuts: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """Begin (again) at t = 0 in the plant state x0 (4n,); the held torque of piece 0.
@@ -79,14 +87,23 @@ class Sampler:
     def reset(self, cuts: np.ndarray, x0: np.ndarray) -> None:
         """Back to t = 0 in the plant state x0 (4n,), the runtime reset, no sample taken.
 
-        ``cuts`` are the run's integration cuts: each sample and arrival belongs to the
-        nearest (a time merged into a neighbour by :func:`flexarm.simulate.prepare`'s
-        cuts belongs to it).
+        ``cuts`` are the run's integration cuts: each arrival belongs to the nearest (a
+        time merged into a neighbour by :func:`flexarm.simulate.prepare`'s cuts belongs
+        to it), and so does a sample not :func:`~flexarm.trajectory.separated` from it;
+        the other samples lie inside the pieces (:attr:`events`).
         """
-        self._sample_cut = nearest(cuts, self.times)
+        cut = nearest(cuts, self.times)
+        # flexarm.trajectory.separated, for all samples at once
+        inside = np.abs(self.times - cuts[cut]) > MIN_PIECE_ULPS * np.spacing(self.duration)
+        #: each sample's cut, or -1 for a sample inside a piece
+        self._sample_cut = np.where(inside, -1, cut)
+        #: the samples inside the pieces: their indices, and times [s] (the integration's
+        #: events)
+        self.event_samples = np.flatnonzero(inside)
+        self.events = self.times[inside]
         self._arrival_cut = nearest(cuts, self.arrivals)
         # a sample or arrival on the last cut (the end) acts on nothing: not taken
-        self._samples_taken = int(np.count_nonzero(self._sample_cut < cuts.size - 1))
+        self._samples_taken = int(np.count_nonzero(self._sample_cut != cuts.size - 1))
         self._arrivals_taken = int(np.count_nonzero(self._arrival_cut < cuts.size - 1))
         size = self.samples.size
         rt = self.runtime
@@ -118,26 +135,10 @@ class Sampler:
             FlexarmError: the law's error, or a
                 :class:`~flexarm.errors.SimulationError` naming what its code raised.
         """
-        record, rt = self._record, self.runtime
-        k = self._next_sample
-        while k < self._samples_taken and self._sample_cut[k] == cut:
-            t = float(self.times[k])
-            try:
-                self.last_command = self.command(t, self.measure(t, x_plant))
-            except FlexarmError:
-                raise
-            except Exception as exc:  # the law's own code, at a sample
-                raise SimulationError(failure(
-                    f"the controller raised {type(exc).__name__}: {exc}", t, x_plant,
-                    rt.plant)) from exc
-            self._pending.append(self.last_command)
-            rows = slice(self._step_from[k], self._until(self._step_from, k,
-                                                         self._samples_taken))
-            record.y_ref[rows] = rt.observation.y_ref[0]  # type: ignore[union-attr]
-            record.z[rows] = rt.z
-            record.logs[rows] = rt.logs
-            k += 1
-        self._next_sample = k
+        while (self._next_sample < self._samples_taken
+               and self._sample_cut[self._next_sample] == cut):
+            self._take(x_plant)
+        record = self._record
         j = self._next_arrival
         while j < self._arrivals_taken and self._arrival_cut[j] == cut:
             self.held = self._pending.popleft()  # arrival j is sample j's command
@@ -147,8 +148,36 @@ class Sampler:
         self._next_arrival = j
         return self.held
 
+    def at_sample(self, k: int, x_plant: np.ndarray) -> None:
+        """Step sample k, inside a piece, in the plant state x (4n,) there (the next one).
+
+        Raises:
+            FlexarmError: as :meth:`at_cut`.
+        """
+        assert k == self._next_sample and self._sample_cut[k] == -1, (k, self._next_sample)
+        self._take(x_plant)
+
+    def _take(self, x_plant: np.ndarray) -> None:
+        """Step the next sample in the plant state x (4n,) at its time; record its values."""
+        record, rt, k = self._record, self.runtime, self._next_sample
+        t = float(self.times[k])
+        try:
+            self.last_command = self.command(t, self.measure(t, x_plant))
+        except FlexarmError:
+            raise
+        except Exception as exc:  # the law's own code, at a sample
+            raise SimulationError(failure(
+                f"the controller raised {type(exc).__name__}: {exc}", t, x_plant,
+                rt.plant)) from exc
+        self._pending.append(self.last_command)
+        rows = slice(self._step_from[k], self._until(self._step_from, k, self._samples_taken))
+        record.y_ref[rows] = rt.observation.y_ref[0]  # type: ignore[union-attr]
+        record.z[rows] = rt.z
+        record.logs[rows] = rt.logs
+        self._next_sample = k + 1
+
     def sample_cut(self, k: int) -> int:
-        """The cut at which sample k is taken."""
+        """The cut at which sample k is taken, or -1 if it lies inside a piece."""
         return int(self._sample_cut[k])
 
     def _until(self, starts: np.ndarray, k: int, taken: int) -> int:

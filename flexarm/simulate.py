@@ -297,7 +297,7 @@ def _prepare_sampled(run: Run, x0_plant: np.ndarray, duration: float, samples: n
     blocks = Blocks(run.plant, runtime.controller, runtime.desired, reference, perturbations,
                     sampled=True)
     problem = Problem(np.concatenate([x0_plant, held]), cuts, inputs, samples, settings.rtol,
-                      settings.atol)
+                      settings.atol, sampler.events)
     method, reason = ((settings.method, "run") if settings.method else ("RK45", "sampled"))
     if settings.engine == "mujoco":
         method, reason = "MuJoCo RK4", "engine"

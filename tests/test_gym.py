@@ -56,7 +56,7 @@ def test_a_zero_residual_is_the_scenarios_sampled_run_bit_for_bit():
     while not done:
         observation, _, terminated, truncated, info = env.step(np.zeros(2))
         done = terminated or truncated
-        states.append(env._y[:8].copy())
+        states.append(env._x.copy())
         torques.append(info["tau"])
     assert truncated and not terminated
     result, _ = scenario.run()
