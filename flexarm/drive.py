@@ -353,15 +353,22 @@ def _scipy(p: Prepared, method: str, reason: str) -> SimulationResult:
             p.at_cut(piece, x)
         last = b == duration
         inside = samples[(samples >= a) & ((samples <= b) if last else (samples < b))]
+        first, stop = np.searchsorted(problem.events, [a, b])
+        events = problem.events[first:stop]
         window[:] = [low, high]
+        # the outputs, the events inside the piece and its end, once each in time order
+        t_eval, where = np.unique(np.concatenate([inside, events, [] if last else [b]]),
+                                  return_inverse=True)
         sol = solve_ivp(rhs, (a, b), x, method=method, rtol=problem.rtol, atol=problem.atol,
-                        t_eval=inside if last else np.append(inside, b))
+                        t_eval=t_eval)
         if sol.status != 0:  # the last output reached, or the piece's start before any
             t_last, x_last = (sol.t[-1], sol.y[:, -1]) if sol.t.size else (a, x)
             raise SimulationError(loop.failure(
                 0, f"the integrator failed ({sol.message})", t_last, x_last))
-        pieces_t.append(sol.t[: inside.size])
-        pieces_x.append(sol.y[:, : inside.size].T)
+        states = sol.y.T[where]
+        pieces_t.append(inside)
+        pieces_x.append(states[: inside.size])
+        p.at_events(int(first), states[inside.size : inside.size + events.size])
         x = sol.y[:, -1]
         failed: dict[int, Exception] = {}
         loop.check(np.array([b]), x[None], failed)  # the next piece would start there

@@ -196,6 +196,45 @@ def test_the_runtime_gives_the_simulations_torques_bit_for_bit():
     assert np.array_equal(torques, result.tau[:-1])
 
 
+def test_a_sample_inside_a_piece_reads_the_runs_own_state_there():
+    """With a delay the samples are not cuts: the controller reads the step's dense output,
+    the state the run reports at t_k, bit for bit; only the arrivals restart the steps."""
+    from flexarm.simulate import prepare
+
+    rate, delay = 1000.0, 4e-4
+    scenario = _nominal(0.2, control={"rate": rate, "delay": delay},
+                        simulation={"duration": 0.2, "sample_rate": rate})
+    prepared = prepare(scenario.to_run())
+    cuts, events = np.asarray(prepared.problem.cuts), prepared.problem.events
+    np.testing.assert_allclose(cuts[1:-1], np.arange(cuts.size - 2) / rate + delay, rtol=1e-12)
+    np.testing.assert_allclose(events, np.arange(1, events.size + 1) / rate, rtol=1e-12)
+    result, _ = scenario.run()
+    # each piece between arrivals: a start (two evaluations) and a step of six, a second
+    # step in a few (1 638 of 1 608 for one step each); a cut at every sample would double it
+    pieces = cuts.size - 1
+    assert 8 * pieces <= result.rhs_evaluations < 1.05 * 8 * pieces
+    runtime = ControllerRuntime.from_scenario(scenario)
+    x = np.hstack([result.q, result.dq, result.qm, result.dqm])
+    runtime.reset(x[0, :2], x[0, 4:6], x[0, 2:4], x[0, 6:])
+    torques = np.array([runtime.step(t, xk) for t, xk in zip(result.t[:-1], x[:-1],
+                                                               strict=True)])
+    # τ_k arrives 0.4 ms after t_k: the torque held at t_{k+1}
+    assert np.array_equal(torques[:-1], result.tau[1:-1])
+
+
+def test_a_sampled_run_under_another_method_takes_the_same_samples():
+    """scipy's DOP853 piece by piece reads the samples inside the pieces from its dense
+    output too: the same path as RK45's to the tolerances."""
+    control = {"rate": 1000.0, "delay": 4e-4}
+    rk45, _ = _nominal(0.2, control=control).run()
+    dop853, _ = _nominal(0.2, control=control,
+                         simulation={"duration": 0.2, "method": "DOP853"}).run()
+    assert dop853.method == "DOP853"
+    np.testing.assert_allclose(dop853.q, rk45.q, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(dop853.tau, rk45.tau, rtol=0, atol=1e-4)
+    assert np.abs(rk45.tau[-1]).max() > 1.0  # the commands of the last samples arrived
+
+
 @pytest.mark.parametrize("kind", SHIPPED)
 def test_a_sampled_run_is_the_same_alone_and_in_a_batch(kind):
     from flexarm.batch import Run, simulate_many
