@@ -507,6 +507,12 @@ def bench_runtime(quick: bool) -> dict[str, Any]:
             clock = time.perf_counter()
             scenario.run()
             out[f"sampled_{engine}_{rate:.0f}hz_s_per_s"] = (time.perf_counter() - clock) / duration
+    # with a delay the samples fall inside the pieces (flexarm.sampled): 1 kHz, 0.5 ms
+    scenario = Scenario({**base.data, "control": {"rate": 1000.0, "delay": 5e-4},
+                         "simulation": {"duration": duration}}, base.source)
+    clock = time.perf_counter()
+    scenario.run()
+    out["sampled_flexarm_1000hz_delay_s_per_s"] = (time.perf_counter() - clock) / duration
     return out
 
 
@@ -622,6 +628,8 @@ def main() -> None:
         print(f"  the nominal fuzzy run on {engine:<7}: "
               f"{numbers[f'sampled_{engine}_1000hz_s_per_s']:.2f} s per simulated s at 1 kHz, "
               f"{numbers[f'sampled_{engine}_8000hz_s_per_s']:.2f} at 8 kHz")
+    print(f"  on flexarm at 1 kHz with 0.5 ms of delay: "
+          f"{numbers['sampled_flexarm_1000hz_delay_s_per_s']:.2f} s per simulated s")
     numbers["machine"]["load_average_end"] = list(os.getloadavg())
     print(f"\nload average (1, 5, 15 min): start {numbers['machine']['load_average_start']}, "
           f"end {numbers['machine']['load_average_end']} on {os.cpu_count()} cores")

@@ -9,7 +9,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -28,6 +28,33 @@ def dask_command(command: str) -> list[str]:
     if script.is_file():
         return [str(script), command]
     return [sys.executable, "-m", f"distributed.cli.dask_{command}"]
+
+
+#: ``python -c CLI ARGV`` runs ``flexarm ARGV`` in a subprocess.
+CLI = "import sys; from flexarm.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+def kill_9_when(argv: list[str], ready: Callable[[], bool], timeout: float, what: str,
+                watch: Callable[[int], None] | None = None) -> None:
+    """Run ``flexarm ARGV`` in a subprocess and kill -9 it as soon as ``ready()``.
+
+    ``what`` names what ``ready`` waits for (the message if it does not come within
+    ``timeout`` s); ``watch(pid)`` is called at every look (to note its children).
+    """
+    proc = subprocess.Popen([sys.executable, "-c", CLI, *argv], env=subprocess_env(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + timeout
+        while not ready():
+            assert proc.poll() is None, f"flexarm {argv[0]} ended before it could be killed"
+            assert time.monotonic() < deadline, f"no {what} within {timeout:g} s"
+            if watch is not None:
+                watch(proc.pid)
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait()
 
 
 def child_pids(pid: int) -> set[int]:

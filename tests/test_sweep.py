@@ -17,7 +17,14 @@ import pytest
 
 pytest.importorskip("distributed")
 
-from loopback import child_pids, dask_command, loopback, subprocess_env  # noqa: E402
+from loopback import (  # noqa: E402
+    CLI,
+    child_pids,
+    dask_command,
+    kill_9_when,
+    loopback,
+    subprocess_env,
+)
 
 from flexarm.cli import main  # noqa: E402
 from flexarm.controllers import CONTROLLERS  # noqa: E402
@@ -48,7 +55,6 @@ from flexarm.sweep.spec import source_path  # noqa: E402
 from flexarm.sweep.worker import execute_run, execute_runs, payload  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-CLI = "import sys; from flexarm.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
 def _rows(folder: Path) -> list[tuple]:
@@ -559,20 +565,9 @@ def test_kill_9_mid_sweep_loses_nothing_and_resume_completes(tmp_path):
     out = tmp_path / "killed"
     argv = ["sweep", "--controllers", "fuzzy,pd", "--vary", "joints.stiffness=100:1000:25",
             "--duration", "4", "--workers", "2", "--out", str(out)]
-    proc = subprocess.Popen([sys.executable, "-c", CLI, *argv], env=subprocess_env(),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     children: set[int] = set()
-    try:
-        deadline = time.monotonic() + 60
-        while not any(row[1] == "done" for row in _rows_so_far(out)):
-            assert proc.poll() is None, "the sweep ended before it could be killed"
-            assert time.monotonic() < deadline, "no run finished within 60 s"
-            children |= child_pids(proc.pid)
-            time.sleep(0.02)
-        proc.send_signal(signal.SIGKILL)
-    finally:
-        proc.kill()
-        proc.wait()
+    kill_9_when(argv, lambda: any(row[1] == "done" for row in _rows_so_far(out)), 60,
+                "run finished", lambda pid: children.update(child_pids(pid)))
     partial = _rows(out)
     assert 1 <= len(partial) < 50, "the kill must land mid-sweep"
     # the local cluster's worker processes do not outlive the client

@@ -27,7 +27,7 @@ from flexarm.output.results import atomic_path
 from flexarm.scenario import Scenario
 from flexarm.sweep.cluster import check_cluster_choice, open_cluster
 from flexarm.sweep.runner import LOST, folder_lock, store_runs
-from flexarm.sweep.spec import Run, plain_data, run_id, source_label
+from flexarm.sweep.spec import Run, plain_data
 from flexarm.sweep.store import ResultStore, RunRecord
 from flexarm.tuning.report import trial_status
 from flexarm.tuning.runner import run_tune
@@ -288,21 +288,13 @@ def _evaluation_runs(spec: BenchmarkSpec, tunes: list[Tuned]
             for variant, scenario in variants.items():
                 for condition in spec.conditions:
                     for draw in range(spec.draws):
-                        run = _run(plan.condition_scenario(scenario, condition, draw, spec.seed),
-                                   len(runs))
+                        run = Run.as_given(plan.condition_scenario(
+                            scenario, condition, draw, spec.seed), len(runs))
                         runs.append(run)
                         index[run.id] = (arm.name, entry.label, variant, condition, draw)
                         if draw == 0 and variant == ("tuned" if tuned.gains else "given"):
                             keep.add(run.id)
     return runs, index, keep
-
-
-def _run(scenario: Scenario, seq: int) -> Run:
-    data = plain_data(scenario.data)
-    source = source_label(scenario)
-    kind = str(data["controller"]["kind"])
-    return Run(id=run_id(source, data, kind, {}), seq=seq, controller=kind, parameters=(),
-               scenario=data, source=source)
 
 
 def _say(text: str) -> None:

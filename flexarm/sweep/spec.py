@@ -188,6 +188,15 @@ class Run:
         """The varied values by dotted path."""
         return dict(self.parameters)
 
+    @classmethod
+    def as_given(cls, scenario: Scenario, seq: int, tag: str = "") -> Run:
+        """The run of ``scenario`` as it is (no varied values), ``tag`` after its id."""
+        data = plain_data(scenario.data)
+        source = source_label(scenario)
+        kind = str(data["controller"]["kind"])
+        return cls(id=run_id(source, data, kind, {}) + tag, seq=seq, controller=kind,
+                   parameters=(), scenario=data, source=source)
+
 
 def run_id(source: str, scenario: Mapping[str, Any], controller: str,
            parameters: Mapping[str, float]) -> str:

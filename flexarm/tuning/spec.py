@@ -281,14 +281,7 @@ class TuneSpec:
 
     def baseline_runs(self) -> list[Run]:
         """One run per scenario as given: its own values of the tuned paths (before tuning)."""
-        runs = []
-        for index, base in enumerate(self.bases):
-            data = plain_data(base.data)
-            source = source_label(base)
-            kind = str(data["controller"]["kind"])
-            runs.append(Run(id=run_id(source, data, kind, {}) + "-baseline", seq=index,
-                            controller=kind, parameters=(), scenario=data, source=source))
-        return runs
+        return [Run.as_given(base, index, "-baseline") for index, base in enumerate(self.bases)]
 
     def scenario_with(self, index: int, values: Mapping[str, float]) -> Scenario:
         """Scenario ``index`` as run, with the parameters set to ``values`` (rounded)."""

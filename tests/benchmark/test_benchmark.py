@@ -6,11 +6,7 @@ from __future__ import annotations
 import json
 import math
 import re
-import signal
 import sqlite3
-import subprocess
-import sys
-import time
 
 import pytest
 
@@ -294,26 +290,14 @@ def _stored_runs(folder):
 @pytest.mark.slow
 def test_kill_9_mid_evaluation_then_a_rerun_writes_the_report_of_an_uninterrupted_one(
         tmp_path):
-    from loopback import subprocess_env
+    from loopback import kill_9_when
 
     argv = ["benchmark", "--arm", str(_short_arm(tmp_path, "spong")), "--controllers",
             "spong", "--budget", "2", "--draws", "2", "--workers", "2"]
     assert main([*argv, "--out", str(tmp_path / "whole")]) == 0
     out = tmp_path / "killed"
-    cli = "import sys; from flexarm.cli import main; sys.exit(main(sys.argv[1:]))"
-    proc = subprocess.Popen([sys.executable, "-c", cli, *argv, "--out", str(out)],
-                            env=subprocess_env(), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 600
-        while _stored_runs(out) == 0:
-            assert proc.poll() is None, "the benchmark ended before it could be killed"
-            assert time.monotonic() < deadline, "no evaluation run was stored within 600 s"
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGKILL)
-    finally:
-        proc.kill()
-        proc.wait()
+    kill_9_when([*argv, "--out", str(out)], lambda: _stored_runs(out) > 0, 600,
+                "evaluation run stored")
     partial = _stored_runs(out)
     assert 1 <= partial < 2 * len(plan.CONDITIONS) * 2, "the kill must land mid-evaluation"
     assert not (out / "report.md").exists()
