@@ -102,9 +102,14 @@ class Prepared:
         A sampled run's samples inside the pieces (:meth:`flexarm.sampled.Sampler.at_sample`).
         """
         if self.sampler is not None:
-            lay = self.blocks.layout
-            for i, x in enumerate(states, start=first):
-                self.sampler.at_sample(int(self.sampler.event_samples[i]), x[lay.plant])
+            for k, x in self.samples_at(first, states):
+                self.sampler.at_sample(k, x)
+
+    def samples_at(self, first: int, states: np.ndarray) -> list[tuple[int, np.ndarray]]:
+        """The samples of events ``first`` .. and their plant states (4n,), from (c, d)."""
+        assert self.sampler is not None
+        plant, index = self.blocks.layout.plant, self.sampler.event_samples
+        return [(int(index[i]), x[plant]) for i, x in enumerate(states, start=first)]
 
 
 def _sampled(p: Prepared, t: np.ndarray, X: np.ndarray, evaluations: int,
@@ -276,9 +281,9 @@ def advance(p: Prepared, loop: ClosedLoop, y: np.ndarray, cut: int
     """
     problem = p.problem
     a, b = problem.cuts[cut : cut + 2]
-    first, stop = np.searchsorted(problem.events, [a, b])
+    first, events = problem.events_in(a, b)
     piece = Problem(y, [a, b], [problem.inputs[cut]], np.empty(0), problem.rtol,
-                    problem.atol, problem.events[first:stop])
+                    problem.atol, events)
     rows = Integration([piece], loop.evaluate,
                        lambda r, what, t, x: SimulationError(loop.failure(r, what, t, x)),
                        detect_stiffness=False)
@@ -290,7 +295,7 @@ def advance(p: Prepared, loop: ClosedLoop, y: np.ndarray, cut: int
             raise failed[0]
         states += [x for _, _, x in rows.crossed]
         if finished:
-            return (rows.y[0].copy(), int(first),
+            return (rows.y[0].copy(), first,
                     np.concatenate(states) if states else np.empty((0, y.size)))
 
 
@@ -353,8 +358,7 @@ def _scipy(p: Prepared, method: str, reason: str) -> SimulationResult:
             p.at_cut(piece, x)
         last = b == duration
         inside = samples[(samples >= a) & ((samples <= b) if last else (samples < b))]
-        first, stop = np.searchsorted(problem.events, [a, b])
-        events = problem.events[first:stop]
+        first, events = problem.events_in(a, b)
         window[:] = [low, high]
         # the outputs, the events inside the piece and its end, once each in time order
         t_eval, where = np.unique(np.concatenate([inside, events, [] if last else [b]]),
@@ -368,7 +372,7 @@ def _scipy(p: Prepared, method: str, reason: str) -> SimulationResult:
         states = sol.y.T[where]
         pieces_t.append(inside)
         pieces_x.append(states[: inside.size])
-        p.at_events(int(first), states[inside.size : inside.size + events.size])
+        p.at_events(first, states[inside.size : inside.size + events.size])
         x = sol.y[:, -1]
         failed: dict[int, Exception] = {}
         loop.check(np.array([b]), x[None], failed)  # the next piece would start there

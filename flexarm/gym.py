@@ -11,8 +11,10 @@ default 1 kHz; :mod:`flexarm.sampled`): the agent's action sets the command at t
 plant is integrated to t_{k+1} exactly as ``flexarm simulate`` integrates that run
 (piece by piece, :func:`flexarm.drive.advance`; a t_{k+1} inside a piece is read from
 its dense output once the piece is run), so with a zero residual an episode is
-the scenario's sampled run, bit for bit. The same plant, sensors, delay and path serve
-an agent and the note's law: a fair comparison.
+the scenario's sampled run, bit for bit (its torques always; its states too but for a
+sample a few ulps after an arrival, as with a delay of two whole periods, which is read
+at the arrival: the run's output there is its interpolant, 1e-18 off). The same plant,
+sensors, delay and path serve an agent and the note's law: a fair comparison.
 
 * observation: what the sensors give at t_k, [q, q̇, q_m, q̇_m] (4n; [q, q_m] when
   ``[sensors] velocity = "filtered"``, the velocities being the controller's estimate),
@@ -149,23 +151,24 @@ class ElasticArmEnv(gymnasium.Env):  # type: ignore[misc]
         t_next = p.duration if last else float(sampler.times[k])
         lay = p.blocks.layout
         tau = None
+        t_now = float(cuts[self._cut])  # where a failure happened
         try:
             if self._inside and self._inside[0][0] == self._k:  # t_k inside the last piece
+                t_now = float(sampler.times[self._k])
                 sampler.at_sample(*self._inside.popleft())
                 tau = sampler.last_command.copy()
             while not self._reached(k, last):  # the pieces up to t_{k+1}, or the end
+                t_now = float(cuts[self._cut])
                 y = self._y
                 y[lay.held] = sampler.at_cut(self._cut, y[lay.plant])
                 if tau is None:
                     tau = sampler.last_command.copy()
                 self._y, first, states = advance(p, self._loop, y, self._cut)
-                self._inside.extend((int(sampler.event_samples[i]), x[lay.plant])
-                                    for i, x in enumerate(states, start=first))
+                self._inside.extend(p.samples_at(first, states))
                 self._cut += 1
         except FlexarmError as exc:
             self._p = None
-            return self._last.copy(), -1.0, True, False, {"t": float(cuts[self._cut]),
-                                                          "error": str(exc)}
+            return self._last.copy(), -1.0, True, False, {"t": t_now, "error": str(exc)}
         self._k = k
         # the state at t_{k+1}: a cut's, or a sample's inside the last piece
         self._x = x = (self._inside[0][1] if self._inside and self._inside[0][0] == k

@@ -106,6 +106,11 @@ class Problem:
     atol: float
     events: np.ndarray = field(default_factory=lambda: np.empty(0))
 
+    def events_in(self, a: float, b: float) -> tuple[int, np.ndarray]:
+        """The events in (a, b): the index of the first, and their times [s]."""
+        first, stop = np.searchsorted(self.events, [a, b])
+        return int(first), self.events[first:stop]
+
 
 def _row_sums(x: np.ndarray) -> np.ndarray:
     """Σ_j x_ij of every row (N, d), by halving: columns j and j + d/2 added, then again.
@@ -369,6 +374,8 @@ class Integration:
     def _dense_events(self, rows: np.ndarray, K: np.ndarray, y: np.ndarray,
                       t: np.ndarray, t_new: np.ndarray, h: np.ndarray) -> None:
         """The states at the events inside the accepted steps (:attr:`crossed`)."""
+        if self.event_times.shape[1] == 1:  # no row has events (the +inf column only)
+            return
         self.event_window, due = _due(self.event_times, self.next_event, rows, t_new[rows],
                                       np.zeros(rows.size, dtype=bool), self.event_window)
         if due is None:

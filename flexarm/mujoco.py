@@ -38,7 +38,7 @@ from flexarm.joints import LinearJoints
 from flexarm.loop import BLOW_UP, failure, sample
 from flexarm.plant import FlexibleJointArm
 from flexarm.sampled import nearest
-from flexarm.trajectory import MIN_PIECE_ULPS, Hold
+from flexarm.trajectory import Hold, apart
 
 #: The largest MuJoCo step [s]: RK4's error at 1e-4 s is below 1e-10 rad on the note's arm
 #: over 5 s (docs/sampled.md).
@@ -154,7 +154,7 @@ def _run(p: Prepared) -> Any:
     x0 = p.problem.y0[: 4 * n]
     data.qpos[qpos] = np.concatenate([x0[:n], x0[2 * n : 3 * n]])
     data.qvel[qvel] = np.concatenate([x0[n : 2 * n], x0[3 * n :]])
-    held = sampler.start(grid, x0)
+    held = sampler.start(grid, x0, events=False)  # the grid lands on every sample
     due = nearest(grid, samples)  # each output sample's grid point (one of them)
     X = np.empty((samples.size, 4 * n))
     perturbations, next_out = p.blocks.perturbations, 0
@@ -192,7 +192,7 @@ def _grid(marks: np.ndarray, duration: float) -> np.ndarray:
     16 ulps of the duration (a sample's k T against an output sample's k (D / N)) are one.
     """
     marks = np.unique(marks[(marks >= 0.0) & (marks <= duration)])
-    keep = np.concatenate([[True], np.diff(marks) > MIN_PIECE_ULPS * np.spacing(duration)])
+    keep = np.concatenate([[True], apart(marks[:-1], marks[1:], duration)])
     marks = marks[keep]
     marks[-1] = duration
     gaps = np.diff(marks)

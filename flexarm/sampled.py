@@ -32,7 +32,7 @@ from flexarm.errors import FlexarmError, SimulationError
 from flexarm.loop import Held, failure
 from flexarm.runtime import ControllerRuntime
 from flexarm.sampling import Control, Sensors, quantise
-from flexarm.trajectory import MIN_PIECE_ULPS
+from flexarm.trajectory import apart
 
 
 class Sampler:
@@ -59,9 +59,9 @@ class Sampler:
         period = control.period
         count = int(np.ceil(duration / period)) + 1
         times = np.arange(count) * period
-        #: t_k [s]: the samples, and a_k = t_k + d [s]: their torques' arrivals
-        # (separated from the end, flexarm.trajectory.separated, for all at once)
-        self.times = times[duration - times > MIN_PIECE_ULPS * np.spacing(duration)]
+        #: t_k [s]: the samples (separated from the end), and a_k = t_k + d [s]: their
+        #: torques' arrivals
+        self.times = times[apart(times, np.full_like(times, duration), duration)]
         arrivals = self.times + control.delay
         self.arrivals = arrivals[arrivals < duration]
         self.samples = samples
@@ -76,25 +76,30 @@ class Sampler:
         """The times the held torque changes [s]: the arrivals (the run's cuts)."""
         return tuple(self.arrivals.tolist())
 
-    def start(self, cuts: np.ndarray, x0: np.ndarray) -> np.ndarray:
+    def start(self, cuts: np.ndarray, x0: np.ndarray, events: bool = True) -> np.ndarray:
         """Begin (again) at t = 0 in the plant state x0 (4n,); the held torque of piece 0.
 
         :meth:`reset`, then the events of the first cut (:meth:`at_cut`).
         """
-        self.reset(cuts, x0)
+        self.reset(cuts, x0, events)
         return self.at_cut(0, x0)
 
-    def reset(self, cuts: np.ndarray, x0: np.ndarray) -> None:
+    def reset(self, cuts: np.ndarray, x0: np.ndarray, events: bool = True) -> None:
         """Back to t = 0 in the plant state x0 (4n,), the runtime reset, no sample taken.
 
         ``cuts`` are the run's integration cuts: each arrival belongs to the nearest (a
         time merged into a neighbour by :func:`flexarm.simulate.prepare`'s cuts belongs
-        to it), and so does a sample not :func:`~flexarm.trajectory.separated` from it;
-        the other samples lie inside the pieces (:attr:`events`).
+        to it), and so does a sample at a cut or not
+        :func:`~flexarm.trajectory.separated` after it; the other samples lie inside the
+        pieces (:attr:`events`), the integration passes them. A sample just before a cut
+        is one of them: it is read at its own time, not at the cut after it. ``events``
+        False: every sample belongs to its nearest cut (MuJoCo's grid lands on each).
         """
-        cut = nearest(cuts, self.times)
-        # flexarm.trajectory.separated, for all samples at once
-        inside = np.abs(self.times - cuts[cut]) > MIN_PIECE_ULPS * np.spacing(self.duration)
+        if events:
+            cut = np.searchsorted(cuts, self.times, side="right") - 1  # the last at or before
+            inside = apart(cuts[cut], self.times, self.duration)
+        else:
+            cut, inside = nearest(cuts, self.times), np.zeros(self.times.size, dtype=bool)
         #: each sample's cut, or -1 for a sample inside a piece
         self._sample_cut = np.where(inside, -1, cut)
         #: the samples inside the pieces: their indices, and times [s] (the integration's
@@ -102,7 +107,9 @@ class Sampler:
         self.event_samples = np.flatnonzero(inside)
         self.events = self.times[inside]
         self._arrival_cut = nearest(cuts, self.arrivals)
-        # a sample or arrival on the last cut (the end) acts on nothing: not taken
+        self._cuts = cuts
+        # a sample or arrival on the last cut (the end) acts on nothing: not taken (a
+        # sample is there only on a grid whose marks merged, MuJoCo's)
         self._samples_taken = int(np.count_nonzero(self._sample_cut != cuts.size - 1))
         self._arrivals_taken = int(np.count_nonzero(self._arrival_cut < cuts.size - 1))
         size = self.samples.size
@@ -135,6 +142,11 @@ class Sampler:
             FlexarmError: the law's error, or a
                 :class:`~flexarm.errors.SimulationError` naming what its code raised.
         """
+        k = self._next_sample
+        if (k < self._samples_taken and self._sample_cut[k] == -1
+                and self.times[k] < self._cuts[cut]):  # a loop that skipped at_sample
+            raise RuntimeError(f"sample {k} at t = {self.times[k]!r} s, inside a piece, was "
+                               f"not taken before the cut at {self._cuts[cut]!r} s")
         while (self._next_sample < self._samples_taken
                and self._sample_cut[self._next_sample] == cut):
             self._take(x_plant)

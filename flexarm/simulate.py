@@ -184,7 +184,7 @@ def simulate_run(run: Run, progress: Callable[[str, float, float], None] | None 
     return outcome.result
 
 
-#: The most controller samples of one run (each is a breakpoint of the integration).
+#: The most controller samples of one run (each a step of the controller).
 MAX_CONTROL_SAMPLES = 10_000_000
 
 

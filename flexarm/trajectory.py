@@ -47,7 +47,12 @@ def separated(a: float, b: float, duration: float) -> bool:
     switch of the path, such as a corner, merges into its neighbour) and the metrics do
     not count a corner that close to the run's end as reached (:mod:`flexarm.metrics`).
     """
-    return bool(b - a > MIN_PIECE_ULPS * np.spacing(duration))
+    return bool(apart(np.asarray(a), np.asarray(b), duration))
+
+
+def apart(a: np.ndarray, b: np.ndarray, duration: float) -> np.ndarray:
+    """:func:`separated`, element-wise over arrays of times a <= b [s]."""
+    return np.asarray(b - a > MIN_PIECE_ULPS * np.spacing(duration))
 
 
 def _bounded(value: float | np.ndarray, what: str, unit: str) -> None:

@@ -17,6 +17,7 @@ import flexarm.gym  # noqa: E402,F401 - registers flexarm/ElasticArm-v0
 from flexarm.errors import ControllerError, ScenarioError  # noqa: E402
 from flexarm.gym import ENV_ID, ElasticArmEnv  # noqa: E402
 from flexarm.scenario import Scenario, load_scenario  # noqa: E402
+from flexarm.simulate import prepare  # noqa: E402
 
 
 def _scenario(duration, **sections):
@@ -64,6 +65,30 @@ def test_a_zero_residual_is_the_scenarios_sampled_run_bit_for_bit():
     assert np.array_equal(np.array(states), x[1:])
     # the command of step k reaches the motors 0.4 ms later: the run's torque at t_k + 1 ms
     assert np.array_equal(np.array(torques)[:-1], result.tau[1:-1])
+
+
+@pytest.mark.parametrize("delay", [1e-3, 2.5e-3])
+def test_a_zero_residual_is_the_run_with_a_delay_of_one_period_or_more(delay):
+    """One period: each arrival within ulps of the next sample; 2.5 periods: the first
+    piece holds two samples, and commands wait behind each other."""
+    scenario = _scenario(0.03, control={"rate": 1000.0, "delay": delay})
+    env = ElasticArmEnv(scenario)
+    env.reset()
+    states, torques, done = [], [], False
+    while not done:
+        _, _, terminated, truncated, info = env.step(np.zeros(2))
+        done = terminated or truncated
+        states.append(env._x.copy())
+        torques.append(info["tau"])
+    result, _ = scenario.run()
+    assert np.array_equal(np.array(states), np.hstack([result.q, result.dq, result.qm,
+                                                       result.dqm])[1:])
+    # step k's command τ_k is held from its arrival t_k + d to the next
+    arrivals = prepare(scenario.to_run()).sampler.arrivals
+    holder = np.searchsorted(arrivals, result.t[:-1], side="right") - 1
+    held = holder >= 0
+    assert held.sum() >= 30 - 3
+    assert np.array_equal(np.array(torques)[holder[held]], result.tau[:-1][held])
 
 
 def test_seeded_resets_repeat_and_differ():

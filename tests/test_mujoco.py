@@ -124,6 +124,19 @@ def test_samples_and_delays_off_the_step_grid_are_stepped_to_exactly():
         assert gap < 1e-10, (name, gap)
 
 
+def test_every_sample_is_taken_where_the_grid_merged_its_marks():
+    """A delay a few ulps short of a period puts arrivals next to samples: the grid merges
+    such marks, and each sample is still taken at its nearest grid point (an arrival of a
+    sample never taken would find no torque)."""
+    scenario = load_scenario("nominal")
+    result, _ = Scenario({**scenario.data, "simulation": {
+        "duration": 0.03, "sample_rate": 3000.0, "engine": "mujoco"},
+        "control": {"rate": 1000.0, "delay": 0.0009999999999999436}}, scenario.source).run()
+    assert result.method == "MuJoCo RK4"
+    held = result.tau[result.t > 0.0011]  # from the second arrival on: each a new command
+    assert np.all(np.abs(held).max(axis=1) > 0) and np.unique(held, axis=0).shape[0] > 20
+
+
 @pytest.mark.parametrize("kind", ["fuzzy", "pd", "spong"])
 def test_a_controller_at_1khz_tracks_alike_on_both_engines(kind):
     """The RMS tracking error of flexarm's sampled run and of MuJoCo's agree to 1e-6.

@@ -196,30 +196,41 @@ def test_the_runtime_gives_the_simulations_torques_bit_for_bit():
     assert np.array_equal(torques, result.tau[:-1])
 
 
-def test_a_sample_inside_a_piece_reads_the_runs_own_state_there():
+@pytest.mark.parametrize("delay", [4e-4, 1e-3])
+def test_a_sample_inside_a_piece_reads_the_runs_own_state_there(delay):
     """With a delay the samples are not cuts: the controller reads the step's dense output,
-    the state the run reports at t_k, bit for bit; only the arrivals restart the steps."""
+    the state the run reports at t_k, bit for bit; only the arrivals restart the steps.
+    A delay of one period puts each arrival within ulps of the next sample, either side:
+    the sample is still read at its own time."""
     from flexarm.simulate import prepare
 
-    rate, delay = 1000.0, 4e-4
+    rate = 1000.0
     scenario = _nominal(0.2, control={"rate": rate, "delay": delay},
                         simulation={"duration": 0.2, "sample_rate": rate})
     prepared = prepare(scenario.to_run())
     cuts, events = np.asarray(prepared.problem.cuts), prepared.problem.events
     np.testing.assert_allclose(cuts[1:-1], np.arange(cuts.size - 2) / rate + delay, rtol=1e-12)
-    np.testing.assert_allclose(events, np.arange(1, events.size + 1) / rate, rtol=1e-12)
+    samples = prepared.sampler.times[1:]
+    taken_at_cuts = samples[~np.isin(samples, events)]  # a few ulps after an arrival
+    assert np.all(np.abs(taken_at_cuts[:, None] - cuts).min(axis=1) < 1e-17)
+    assert events.size == 199 if delay == 4e-4 else 0 < events.size < 199  # 16 just before
     result, _ = scenario.run()
     # each piece between arrivals: a start (two evaluations) and a step of six, a second
-    # step in a few (1 638 of 1 608 for one step each); a cut at every sample would double it
+    # step in a few (1 638 for 201 pieces at 0.4 ms); a cut at every sample would double it
     pieces = cuts.size - 1
-    assert 8 * pieces <= result.rhs_evaluations < 1.05 * 8 * pieces
+    assert pieces <= 202 and 8 * pieces <= result.rhs_evaluations < 1.05 * 8 * pieces
     runtime = ControllerRuntime.from_scenario(scenario)
     x = np.hstack([result.q, result.dq, result.qm, result.dqm])
     runtime.reset(x[0, :2], x[0, 4:6], x[0, 2:4], x[0, 6:])
     torques = np.array([runtime.step(t, xk) for t, xk in zip(result.t[:-1], x[:-1],
                                                                strict=True)])
-    # τ_k arrives 0.4 ms after t_k: the torque held at t_{k+1}
-    assert np.array_equal(torques[:-1], result.tau[1:-1])
+    # τ_k is held from its arrival a_k = t_k + d to the next (on or within ulps of a
+    # sample with a delay of one period)
+    arrivals = prepared.sampler.arrivals
+    holder = np.searchsorted(arrivals, result.t[:-1], side="right") - 1
+    held = holder >= 0
+    assert held.sum() >= 198
+    assert np.array_equal(torques[holder[held]], result.tau[:-1][held])
 
 
 def test_a_sampled_run_under_another_method_takes_the_same_samples():
