@@ -53,13 +53,7 @@ def test_a_zero_residual_is_the_scenarios_sampled_run_bit_for_bit():
     env = ElasticArmEnv(scenario)
     observation, _ = env.reset(seed=7)
     assert observation.shape == (2 * 2 + 2 * 2,)  # positions only: the velocity is estimated
-    states, torques, done = [], [], False
-    while not done:
-        observation, _, terminated, truncated, info = env.step(np.zeros(2))
-        done = terminated or truncated
-        states.append(env._x.copy())
-        torques.append(info["tau"])
-    assert truncated and not terminated
+    states, torques = _zero_residual_episode(env)
     result, _ = scenario.run()
     x = np.hstack([result.q, result.dq, result.qm, result.dqm])
     assert np.array_equal(np.array(states), x[1:])
@@ -74,12 +68,7 @@ def test_a_zero_residual_is_the_run_with_a_delay_of_one_period_or_more(delay):
     scenario = _scenario(0.03, control={"rate": 1000.0, "delay": delay})
     env = ElasticArmEnv(scenario)
     env.reset()
-    states, torques, done = [], [], False
-    while not done:
-        _, _, terminated, truncated, info = env.step(np.zeros(2))
-        done = terminated or truncated
-        states.append(env._x.copy())
-        torques.append(info["tau"])
+    states, torques = _zero_residual_episode(env)
     result, _ = scenario.run()
     assert np.array_equal(np.array(states), np.hstack([result.q, result.dq, result.qm,
                                                        result.dqm])[1:])
@@ -89,6 +78,18 @@ def test_a_zero_residual_is_the_run_with_a_delay_of_one_period_or_more(delay):
     held = holder >= 0
     assert held.sum() >= 30 - 3
     assert np.array_equal(np.array(torques)[holder[held]], result.tau[:-1][held])
+
+
+def _zero_residual_episode(env):
+    """The plant's states at the observations and the torques of an episode to its end."""
+    states, torques, done = [], [], False
+    while not done:
+        _, _, terminated, truncated, info = env.step(np.zeros(2))
+        assert not terminated, info
+        done = truncated
+        states.append(env._x.copy())
+        torques.append(info["tau"])
+    return states, torques
 
 
 def test_seeded_resets_repeat_and_differ():
