@@ -16,8 +16,8 @@ integrator passes it, and its state comes from the step's dense output
 as the steps (Shampine's interpolant of the Dormand–Prince steps). Cutting at every
 sample instead would restart the integrator twice a period: twice the evaluations, for
 no accuracy the tolerances ask for (docs/performance.md). A sample on a cut or a few
-ulps after one (t = 0, a zero delay, a corner) is taken at the cut. The held values at the output samples are
-recorded on the way (:class:`flexarm.loop.Held`).
+ulps after one (t = 0, a zero delay, a corner) is taken at the cut. The held values at
+the output samples are recorded on the way (:class:`flexarm.loop.Held`).
 """
 
 from __future__ import annotations
