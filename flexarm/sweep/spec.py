@@ -189,13 +189,20 @@ class Run:
         return dict(self.parameters)
 
     @classmethod
+    def of(cls, source: str, scenario: dict[str, Any], controller: str, seq: int,
+           parameters: tuple[tuple[str, float], ...] = (), tag: str = "",
+           sample: int | None = None) -> Run:
+        """The run of a scenario mapping, its id from :func:`run_id` (``tag`` after it)."""
+        return cls(id=run_id(source, scenario, controller, dict(parameters)) + tag, seq=seq,
+                   controller=controller, parameters=parameters, scenario=scenario,
+                   source=source, sample=sample)
+
+    @classmethod
     def as_given(cls, scenario: Scenario, seq: int, tag: str = "") -> Run:
         """The run of ``scenario`` as it is (no varied values), ``tag`` after its id."""
         data = plain_data(scenario.data)
-        source = source_label(scenario)
-        kind = str(data["controller"]["kind"])
-        return cls(id=run_id(source, data, kind, {}) + tag, seq=seq, controller=kind,
-                   parameters=(), scenario=data, source=source)
+        return cls.of(source_label(scenario), data, str(data["controller"]["kind"]), seq,
+                      tag=tag)
 
 
 def run_id(source: str, scenario: Mapping[str, Any], controller: str,
@@ -336,15 +343,8 @@ class SweepSpec:
                 data = copy.deepcopy(bases[c])
                 for path, value in point:
                     set_value(data, path, value)
-                runs.append(Run(
-                    id=run_id(source, data, c, dict(point)),
-                    seq=len(runs),
-                    controller=c,
-                    parameters=point,
-                    scenario=data,
-                    source=source,
-                    sample=index if self.samples is not None else None,
-                ))
+                runs.append(Run.of(source, data, c, len(runs), point,
+                                   sample=index if self.samples is not None else None))
         if len({r.id for r in runs}) < len(runs):
             raise ScenarioError("the design has repeated points; make the values distinct")
         return runs

@@ -30,7 +30,7 @@ from typing import Any, Literal
 from flexarm.errors import ScenarioError
 from flexarm.metrics import Metrics
 from flexarm.scenario import Scenario
-from flexarm.sweep.spec import Run, check_path, plain_data, run_id, set_value, source_label
+from flexarm.sweep.spec import Run, check_path, plain_data, set_value, source_label
 from flexarm.sweep.variation import parse_number, rounded, split_option
 
 Aggregate = Literal["worst", "mean"]
@@ -273,10 +273,8 @@ class TuneSpec:
             data = plain_data(base.data)
             for path, value in point:
                 set_value(data, path, value)
-            source = source_label(base)
-            kind = str(data["controller"]["kind"])
-            runs.append(Run(id=run_id(source, data, kind, dict(point)) + tag, seq=index,
-                            controller=kind, parameters=point, scenario=data, source=source))
+            runs.append(Run.of(source_label(base), data, str(data["controller"]["kind"]),
+                               index, point, tag))
         return runs
 
     def baseline_runs(self) -> list[Run]:
