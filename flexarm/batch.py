@@ -68,9 +68,12 @@ def simulate_many(
 
     def reachable(arm: Arm, trajectory: Trajectory, seed: np.ndarray,
                   singularity_margin: float) -> None:
-        # one check per arm, trajectory and start branch of the batch, not per run
+        # one check per arm, trajectory and start branch of the batch, not per run: each
+        # run builds its own arm, equal in its Pinocchio model (200 inverse kinematics,
+        # 0.13 s on the note's arm: more than a 20 s run costs in a batch)
         for a, t, s, q in checked:
-            if (a is arm and same_trajectory(t, trajectory) and s == singularity_margin
+            if ((a is arm or (a.frame_id == arm.frame_id and a.model == arm.model))
+                    and same_trajectory(t, trajectory) and s == singularity_margin
                     and np.array_equal(q, seed)):
                 return
         check_reachable(arm, trajectory, seed=seed, singularity_margin=singularity_margin)

@@ -266,15 +266,17 @@ def integrate(members: Sequence[Prepared], done: Callable[[int, Outcome], None],
         rows.keep(mask, loop.evaluate)
 
 
-def advance(p: Prepared, loop: ClosedLoop, y: np.ndarray, cut: int
-            ) -> tuple[np.ndarray, int, np.ndarray]:
+def advance(p: Prepared, loop: ClosedLoop, y: np.ndarray, cut: int, step: float | None
+            ) -> tuple[np.ndarray, int, np.ndarray, float]:
     """The state at the end of piece ``cut`` of a run, from y at its start, by RK45.
 
     The piece alone, as :func:`integrate` integrates it inside the whole run (the
-    integrator restarts at every cut, so it gives the same bits): for stepping a run
-    piece by piece (:mod:`flexarm.gym`). ``loop`` is the run's own
-    (``ClosedLoop([p.blocks])``). Returns the end state, and the index of the first of
-    the run's events inside the piece and their states (c, d).
+    integrator restarts at every cut, or carries the step size across it, which
+    ``step`` passes on: so it gives the same bits): for stepping a run piece by piece
+    (:mod:`flexarm.gym`). ``loop`` is the run's own (``ClosedLoop([p.blocks])``);
+    ``step``: what the previous piece returned (None for the first). Returns the end
+    state, the index of the first of the run's events inside the piece and their states
+    (c, d), and the step size the next piece starts with.
 
     Raises:
         SimulationError: the piece diverged or its step collapsed below 10 ulp of t.
@@ -283,7 +285,8 @@ def advance(p: Prepared, loop: ClosedLoop, y: np.ndarray, cut: int
     a, b = problem.cuts[cut : cut + 2]
     first, events = problem.events_in(a, b)
     piece = Problem(y, [a, b], [problem.inputs[cut]], np.empty(0), problem.rtol,
-                    problem.atol, events)
+                    problem.atol, events,
+                    first_step=step if problem.carry and cut > 0 else None)
     rows = Integration([piece], loop.evaluate,
                        lambda r, what, t, x: SimulationError(loop.failure(r, what, t, x)),
                        detect_stiffness=False)
@@ -296,7 +299,8 @@ def advance(p: Prepared, loop: ClosedLoop, y: np.ndarray, cut: int
         states += [x for _, _, x in rows.crossed]
         if finished:
             return (rows.y[0].copy(), first,
-                    np.concatenate(states) if states else np.empty((0, y.size)))
+                    np.concatenate(states) if states else np.empty((0, y.size)),
+                    float(rows.h_abs[0]))
 
 
 def alone(p: Prepared, method: str, reason: str) -> Outcome:

@@ -126,6 +126,7 @@ class ElasticArmEnv(gymnasium.Env):  # type: ignore[misc]
         self._x = self._y[: 4 * self.n].copy()  # the plant's state at the last observation
         p.sampler.reset(np.asarray(p.problem.cuts), self._x)
         self._k, self._cut = 0, 0
+        self._step: float | None = None  # the step size carried into the next piece
         #: the samples inside the pieces run, not yet stepped: (k, plant state at t_k)
         self._inside: deque[tuple[int, np.ndarray]] = deque()
         return self._observe(0.0), {"t": 0.0}
@@ -163,7 +164,8 @@ class ElasticArmEnv(gymnasium.Env):  # type: ignore[misc]
                 y[lay.held] = sampler.at_cut(self._cut, y[lay.plant])
                 if tau is None:
                     tau = sampler.last_command.copy()
-                self._y, first, states = advance(p, self._loop, y, self._cut)
+                self._y, first, states, self._step = advance(p, self._loop, y, self._cut,
+                                                             self._step)
                 self._inside.extend(p.samples_at(first, states))
                 self._cut += 1
         except FlexarmError as exc:

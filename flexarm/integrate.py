@@ -11,7 +11,8 @@ Hairer et al. (scipy's ``select_initial_step``, one extra evaluation), the small
 events (the times a sampled controller reads the plant, inside the pieces).
 
 Every row has its own t, step size, accepted and rejected steps, pieces (it restarts at
-each cut, as at the corners of a square) with the window its right-hand side reads its
+each cut, as at the corners of a square, or carries its step size across one,
+:attr:`Problem.carry`) with the window its right-hand side reads its
 inputs in, its own rtol, atol and samples; only the stage evaluations are shared. Every
 operation is row by row (element-wise arithmetic, sums in a fixed order), so a row's
 numbers do not depend on the other rows. Hand-written because no library steps many
@@ -96,6 +97,13 @@ class Problem:
     times clamped into ``inputs[k]`` (its own side of every switch of its inputs). The
     events (sorted, each inside a piece, never on a cut) are times whose states the
     caller reads as the integration passes them (:attr:`Integration.crossed`).
+
+    With ``carry``, a piece after the first starts with the step size the last step
+    proposed (one evaluation, f at the cut) instead of the initial-step probe (two, and
+    from a state at rest a first step of 1e-6 s that takes four more to grow): a
+    sampled run's cuts are the arrivals of its held torque, every period, where nothing
+    but the torque changes. ``first_step`` starts the first piece so too (a piece of
+    such a run integrated alone, :func:`flexarm.drive.advance`).
     """
 
     y0: np.ndarray
@@ -105,6 +113,8 @@ class Problem:
     rtol: float
     atol: float
     events: np.ndarray = field(default_factory=lambda: np.empty(0))
+    carry: bool = False
+    first_step: float | None = None
 
     def events_in(self, a: float, b: float) -> tuple[int, np.ndarray]:
         """The events in (a, b): the index of the first, and their times [s]."""
@@ -154,9 +164,9 @@ class Integration:
     """
 
     _ROW_FIELDS = ("t", "y", "f", "h_abs", "rtol", "atol", "piece", "end", "low", "high",
-                   "final", "starting", "rejected", "evaluations", "steps", "rejections",
-                   "stiff", "nonstiff", "offset", "size", "sample_times", "next_sample",
-                   "event_times", "next_event")
+                   "final", "starting", "resuming", "carry", "rejected", "evaluations",
+                   "steps", "rejections", "stiff", "nonstiff", "offset", "size",
+                   "sample_times", "next_sample", "event_times", "next_event")
 
     def __init__(self, problems: Sequence[Problem], fun: Fun, fail: Fail,
                  tableau: Tableau = DORMAND_PRINCE, detect_stiffness: bool = True) -> None:
@@ -173,7 +183,7 @@ class Integration:
         self.t = np.array([p.cuts[0] for p in self.problems], dtype=float)  # each its start
         self.y = np.array([p.y0 for p in self.problems])
         self.f = np.zeros_like(self.y)
-        self.h_abs = np.zeros(rows)
+        self.h_abs = np.array([p.first_step or 0.0 for p in self.problems])
         self.rtol = np.array([p.rtol for p in self.problems])[:, None]
         self.atol = np.array([p.atol for p in self.problems])[:, None]
         self.piece = np.zeros(rows, dtype=int)  # index of the current piece
@@ -181,7 +191,10 @@ class Integration:
         self.low = np.array([p.inputs[0][0] for p in self.problems])
         self.high = np.array([p.inputs[0][1] for p in self.problems])
         self.final = np.array([len(p.cuts) == 2 for p in self.problems])
-        self.starting = np.ones(rows, dtype=bool)  # f and h of the piece not yet known
+        # f and h of the piece not yet known (starting), or f only (resuming: h carried)
+        self.resuming = np.array([p.first_step is not None for p in self.problems])
+        self.starting = ~self.resuming
+        self.carry = np.array([p.carry for p in self.problems])
         self.rejected = np.zeros(rows, dtype=bool)  # the current step was rejected once
         #: right-hand-side evaluations, accepted and rejected steps per row
         self.evaluations = np.zeros(rows, dtype=int)
@@ -228,12 +241,18 @@ class Integration:
 
         A row starting a piece evaluates f and its initial step instead (two
         evaluations); the others take one step of the tableau (one evaluation per
-        stage). Rows that cannot go on are put in ``failed``.
+        stage), a resuming row after evaluating f at its cut. Rows that cannot go on are
+        put in ``failed``.
         """
         tab = self.tableau
-        t, y, f = self.t, self.y, self.f
+        t, y = self.t, self.y
         self.crossed = []
-        start = self.starting
+        start, resume = self.starting, self.resuming
+        if resume.any():  # f at the cut, under the new piece's inputs
+            self.f = np.where(resume[:, None], self._evaluate(t, y, failed), self.f)
+            self.evaluations += resume
+            self.resuming = np.zeros_like(resume)
+        f = self.f
         stepping = ~start
         any_start = bool(start.any())
         # scipy's _step_impl: the smallest step, 10 ulp of t; h_abs clipped on a first attempt
@@ -350,7 +369,10 @@ class Integration:
             self.end[r] = cuts[self.piece[r] + 1]
             self.low[r], self.high[r] = self.problems[r].inputs[self.piece[r]]
             self.final[r] = self.piece[r] + 2 == len(cuts)
-            self.starting[r] = True
+            if self.carry[r]:
+                self.resuming[r] = True
+            else:
+                self.starting[r] = True
         return done
 
     def _dense_samples(self, rows: np.ndarray, K: np.ndarray, y: np.ndarray,

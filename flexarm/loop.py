@@ -14,6 +14,7 @@ evaluation of the outputs at the samples (:func:`sample`), from the same observa
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from types import MappingProxyType
@@ -99,6 +100,8 @@ class Blocks:
         perturbations: noise, disturbances and limits, or None (the note's loop).
         sampled: the controller runs at a rate, outside the integrated loop
             (:mod:`flexarm.sampled`); the loop integrates the plant under its held torque.
+        runaway_torque: the commanded torque [N·m] beyond which the run has run away
+            (``simulation.runaway_torque``; inf: none).
     """
 
     plant: FlexibleJointArm
@@ -107,6 +110,7 @@ class Blocks:
     reference: ReferenceModel
     perturbations: BoundPerturbations | None = None
     sampled: bool = False
+    runaway_torque: float = math.inf
 
     @property
     def layout(self) -> Layout:
@@ -160,6 +164,8 @@ class ClosedLoop:
             else:
                 groups.append((b.desired, [i]))
         self._desired = groups
+        self.runaway = np.array([b.runaway_torque for b in self.blocks])
+        self._watch_torque = bool(np.isfinite(self.runaway).any())
 
     def __len__(self) -> int:
         return len(self.blocks)
@@ -226,6 +232,7 @@ class ClosedLoop:
         n = lay.n
         if lay.sampled:
             x_plant, held = X[:, : 4 * n], X[:, lay.held]
+            self._runaway(t, X, held)
             return np.concatenate([self.plant_derivative(
                 t, x_plant, held, self.terms(x_plant[:, :n], x_plant[:, n : 2 * n])),
                 np.zeros_like(held)], axis=1)
@@ -240,10 +247,26 @@ class ClosedLoop:
             raise SimulationError(self.failure(
                 r, f"controller {c.name!r} ({type(c).__qualname__}) returned a non-finite "
                 f"torque {tau[r].tolist()} N·m", float(t[r]), X[r]))
+        self._runaway(t, X, tau)
         plant_terms = terms if self.true_terms is None else self.true_terms(
             x_plant[:, :n], x_plant[:, n : 2 * n])
         return np.concatenate([self.plant_derivative(t, x_plant, tau, plant_terms),
                                obs.dy_ref, dz], axis=1)
+
+    def _runaway(self, t: np.ndarray, X: np.ndarray, tau: np.ndarray) -> None:
+        """Raise for the first row whose commanded torque is beyond its runaway bound.
+
+        :meth:`evaluate` then finds every such row, row by row; they fail alone.
+        """
+        if not self._watch_torque:
+            return
+        peak = np.abs(tau).max(axis=1)
+        beyond = peak > self.runaway
+        if beyond.any():
+            r = int(np.flatnonzero(beyond)[0])
+            raise SimulationError(self.failure(
+                r, f"the run ran away (a commanded torque of {peak[r]:.4g} N·m, beyond "
+                f"simulation.runaway_torque = {self.runaway[r]:g} N·m)", float(t[r]), X[r]))
 
     def plant_derivative(self, t: np.ndarray, x_plant: np.ndarray, tau: np.ndarray,
                          terms: Any) -> np.ndarray:

@@ -20,7 +20,7 @@ Schema (every section and key optional; defaults are the note's nominal experime
                  passive, plugins) and its keys; [controller.KIND] tables: the gains of
                  other kinds, used when selected
     [simulation] duration, rtol, atol, method, sample_rate, min_step, max_evaluations, elbow,
-                 singularity_margin
+                 singularity_margin, engine, runaway_torque
     [noise]      seed, bandwidth, position_rms, velocity_rms (measurement noise)
     [disturbance] force, force_time, force_duration, torque_rms, torque_bandwidth, seed
     [actuators]  saturate, limit, knee (motor torque limits)

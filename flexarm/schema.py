@@ -75,6 +75,7 @@ SECTIONS: dict[str, dict[str, tuple[str, str, str]]] = {
         "singularity_margin": ("number", "nonnegative", "1/rad"),
         "elbow": ("str", "", ""),
         "engine": ("str", "", ""),
+        "runaway_torque": ("number", "positive", "N·m"),
     },
 }
 #: The numeric keys each trajectory kind reads (build_trajectory ignores the others).

@@ -49,6 +49,12 @@ class SimulationSettings:
             float of integral value, TOML's ``2e5``, is taken as that integer), or None.
         engine: ``"flexarm"``, or ``"mujoco"``: the plant written as MJCF and stepped by
             MuJoCo, the controller at its rate (:mod:`flexarm.mujoco`).
+        runaway_torque: a commanded motor torque [N·m] beyond which the run has run away
+            and stops, failing as a divergence does (any joint, at any evaluation of the
+            right-hand side, before the actuators' limits; > 0), or None. A law that
+            commands it has lost the arm: the state would take many more, ever smaller,
+            steps to reach the divergence bound (``flexarm benchmark`` sets it to 10 x the
+            URDF's largest effort).
 
     Raises:
         SimulationSettingsError: a value out of its range (the field and what is allowed).
@@ -64,6 +70,7 @@ class SimulationSettings:
     elbow: str = "positive"
     max_evaluations: int | None = None
     engine: str = "flexarm"
+    runaway_torque: float | None = None
 
     def __post_init__(self) -> None:
         for name, unit in (("rtol", ""), ("atol", ""), ("sample_rate", " Hz"),
@@ -93,6 +100,8 @@ class SimulationSettings:
             raise SimulationSettingsError(
                 f"elbow must be one of {', '.join(ELBOWS)}, got {self.elbow!r}")
         object.__setattr__(self, "max_evaluations", _budget(self.max_evaluations))
+        if self.runaway_torque is not None:
+            _positive("runaway_torque", self.runaway_torque, " N·m")
 
     @classmethod
     def from_mapping(cls, values: dict[str, Any]) -> SimulationSettings:

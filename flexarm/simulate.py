@@ -242,7 +242,8 @@ def prepare(run: Run, reachable: Callable[..., object] = check_reachable,
     controller = bound(run.controller, plant, trajectory)
     method = settings.method or controller.integration_method
     reason = "controller" if settings.method is None else "run"
-    blocks = Blocks(plant, controller, desired, reference, perturbations)
+    blocks = Blocks(plant, controller, desired, reference, perturbations,
+                    runaway_torque=_runaway(settings))
     loop = ClosedLoop([blocks])
     t0 = np.zeros(1)
     seen = loop.measure(t0, x0_plant[None])
@@ -277,6 +278,10 @@ def _prepare_sampled(run: Run, x0_plant: np.ndarray, duration: float, samples: n
             raise SimulationSettingsError(
                 'simulation.engine = "mujoco" runs without [disturbance] (its link-side '
                 "forces are flexarm's; remove the section or use engine = \"flexarm\")")
+        if settings.runaway_torque is not None:
+            raise SimulationSettingsError(
+                'simulation.runaway_torque is a check of flexarm\'s engine; remove it or use '
+                'engine = "flexarm"')
     if not duration * control.rate <= MAX_CONTROL_SAMPLES:
         raise SimulationSettingsError(
             f"control.rate {control.rate:g} Hz over {duration:g} s is {duration * control.rate:.3g}"
@@ -295,14 +300,18 @@ def _prepare_sampled(run: Run, x0_plant: np.ndarray, duration: float, samples: n
     held = sampler.start(np.asarray(cuts), x0_plant)
     assert runtime.desired is not None  # set by start's reset
     blocks = Blocks(run.plant, runtime.controller, runtime.desired, reference, perturbations,
-                    sampled=True)
+                    sampled=True, runaway_torque=_runaway(settings))
     problem = Problem(np.concatenate([x0_plant, held]), cuts, inputs, samples, settings.rtol,
-                      settings.atol, sampler.events)
+                      settings.atol, sampler.events, carry=True)
     method, reason = ((settings.method, "run") if settings.method else ("RK45", "sampled"))
     if settings.engine == "mujoco":
         method, reason = "MuJoCo RK4", "engine"
     return Prepared(settings, blocks, problem, method, reason, duration,
                     _tick(progress, duration), sampler)
+
+
+def _runaway(settings: SimulationSettings) -> float:
+    return math.inf if settings.runaway_torque is None else float(settings.runaway_torque)
 
 
 def _tick(progress: Callable[[str, float, float], None] | None, duration: float

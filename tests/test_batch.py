@@ -245,6 +245,27 @@ class _Fragile(InstantController):
         return np.zeros_like(obs.q), (), ()
 
 
+def test_a_batch_checks_the_path_once_per_arm_model(path, monkeypatch):
+    """Runs that each load their own arm share one reachability check when the arms'
+    Pinocchio models are equal; an arm with another link length is checked on its own,
+    and an unreachable path fails its run alone."""
+    import flexarm.batch
+
+    calls = []
+    check = flexarm.batch.check_reachable
+    monkeypatch.setattr(flexarm.batch, "check_reachable",
+                        lambda arm, *a, **k: calls.append(arm) or check(arm, *a, **k))
+    two = SimulationSettings(duration=0.5)
+    short = load_arm(link_changes={"link2.length": 0.5})  # 4.5 m of reach: the path's
+    runs = [Run(FlexibleJointArm(a, LinearJoints(k, 1.0)), PDController(), path, two)
+            for a, k in ((load_arm(), 500.0), (load_arm(), 400.0), (short, 500.0),
+                         (load_arm(), 300.0))]
+    outcomes = simulate_many(runs, progress=False)
+    assert [o.ok for o in outcomes] == [True, True, False, True]
+    assert "not reachable" in str(outcomes[2].error)
+    assert len(calls) == 2 and calls[1] is short
+
+
 def test_a_run_that_raises_fails_alone(arm, path):
     plant = FlexibleJointArm(arm, LinearJoints(500.0, 1.0))
     two = SimulationSettings(duration=2.0)

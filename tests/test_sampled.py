@@ -215,10 +215,11 @@ def test_a_sample_inside_a_piece_reads_the_runs_own_state_there(delay):
     assert np.all(np.abs(taken_at_cuts[:, None] - cuts).min(axis=1) < 1e-17)
     assert events.size == 199 if delay == 4e-4 else 0 < events.size < 199  # 16 just before
     result, _ = scenario.run()
-    # each piece between arrivals: a start (two evaluations) and a step of six, a second
-    # step in a few (1 638 for 201 pieces at 0.4 ms); a cut at every sample would double it
+    # each piece between arrivals: f at its cut (the step size carried across) and a step
+    # of six, a second step in a few (1 426 for 201 pieces at 0.4 ms; the first piece
+    # probes its initial step, one evaluation more); a cut at every sample would double it
     pieces = cuts.size - 1
-    assert pieces <= 202 and 8 * pieces <= result.rhs_evaluations < 1.05 * 8 * pieces
+    assert pieces <= 202 and 7 * pieces < result.rhs_evaluations < 1.05 * 7 * pieces
     runtime = ControllerRuntime.from_scenario(scenario)
     x = np.hstack([result.q, result.dq, result.qm, result.dqm])
     runtime.reset(x[0, :2], x[0, 4:6], x[0, 2:4], x[0, 6:])

@@ -37,13 +37,33 @@ STARTS = {"ur5": [0.0, -1.2, 1.5, -1.8, -1.57, 0.0],
 _NOTE = {"form": "standard", "omega_n": 10.0, "zeta": 0.9}
 
 
+#: A run whose commanded torque exceeds this many times the URDF's largest effort has run
+#: away (``simulation.runaway_torque``): it stops and fails as a divergence does, instead
+#: of taking ever smaller steps until its state reaches the divergence bound (a tune's
+#: diverging trial cost up to 30 times a converging one). A trial between the effort and
+#: this is still run to its end, infeasible with its torque excess as its constraint.
+RUNAWAY_FACTOR = 10.0
+
+
 def arm_scenario(arm: str | Path | Scenario) -> Scenario:
     """The scenario of one benchmark arm: a name of :data:`ARMS`, a TOML file, a Scenario.
 
+    With ``simulation.runaway_torque`` at :data:`RUNAWAY_FACTOR` x :func:`torque_limit`
+    unless the scenario gives its own.
+
     Raises:
-        ScenarioError: an unknown name or a bad file; UrdfError: example-robot-data is not
-            installed (``pip install flexarm[examples]``) for ``ur5`` or ``panda``.
+        ScenarioError: an unknown name or a bad file, or a URDF without effort limits;
+            UrdfError: example-robot-data is not installed (``pip install
+            flexarm[examples]``) for ``ur5`` or ``panda``.
     """
+    scenario = _arm(arm)
+    if "runaway_torque" in scenario.section("simulation"):
+        return scenario
+    return scenario.with_values("simulation",
+                                runaway_torque=RUNAWAY_FACTOR * torque_limit(scenario))
+
+
+def _arm(arm: str | Path | Scenario) -> Scenario:
     if isinstance(arm, Scenario):
         return arm
     text = str(arm)

@@ -11,6 +11,7 @@ runs on one Dask cluster (``--workers`` or ``--scheduler``).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
@@ -20,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from flexarm.benchmark import plan
-from flexarm.benchmark.arms import ARMS, arm_scenario, torque_limit
+from flexarm.benchmark.arms import ARMS, RUNAWAY_FACTOR, arm_scenario, torque_limit
 from flexarm.benchmark.report import evaluation_folder, write_outputs
 from flexarm.errors import ClusterError, ExportError, ScenarioError
 from flexarm.output.results import atomic_path
@@ -40,6 +41,9 @@ QUICK_BUDGET, QUICK_DRAWS, QUICK_ARMS = 4, 2, ("note",)
 #: The most runs in an evaluation chunk: alike runs (one condition, one law) batch well
 #: up to here, and smaller chunks show progress and balance the workers.
 EVALUATION_CHUNK = 16
+#: The held-out conditions whose runs cost the most (a 500 Hz run restarts its integrator
+#: every 2 ms: ten to fifty times a continuous run's evaluations), run first.
+COSTLY = ("rate",)
 
 
 @dataclass(frozen=True)
@@ -84,7 +88,7 @@ class BenchmarkSpec:
             "conditions": list(self.conditions), "seed": self.seed,
             "objective": plan.OBJECTIVE, "min_coverage": plan.MIN_COVERAGE,
             "range_factor": plan.RANGE_FACTOR, "training_draws": plan.TRAINING_DRAWS,
-            "draw_sigma": plan.DRAW_SIGMA,
+            "draw_sigma": plan.DRAW_SIGMA, "runaway_factor": RUNAWAY_FACTOR,
         }
 
 
@@ -149,12 +153,7 @@ def run_benchmark(spec: BenchmarkSpec, out: Path, workers: int | None = None,
             tunes = [_tune(spec, arm, entry, out, connection, progress)
                      for arm in spec.arms for entry in spec.entries]
             runs, index, keep = _evaluation_runs(spec, tunes)
-            records: dict[str, Any] = {}
-            for arm in spec.arms:
-                for entry in spec.entries:
-                    part = [r for r in runs if index[r.id][:2] == (arm.name, entry.label)]
-                    records.update(_evaluate(spec, arm, entry, tunes, part, index, keep, out,
-                                             connection, progress))
+            records = _evaluate(spec, tunes, runs, index, keep, out, connection, progress)
         results = write_outputs(spec, out, tunes, runs, index, records,
                                 time.perf_counter() - clock)
     if progress:
@@ -162,36 +161,67 @@ def run_benchmark(spec: BenchmarkSpec, out: Path, workers: int | None = None,
     return results
 
 
-def _evaluate(spec: BenchmarkSpec, arm: Scenario, entry: plan.Entry, tunes: list[Tuned],
-              runs: list[Run], index: dict[str, tuple[str, str, str, str, int]],
-              keep: set[str], out: Path, connection: Any, progress: bool) -> dict[str, Any]:
-    """Run what is not stored of one arm's and one controller's evaluation; its records.
+def _evaluate(spec: BenchmarkSpec, tunes: list[Tuned], runs: list[Run],
+              index: dict[str, tuple[str, str, str, str, int]], keep: set[str], out: Path,
+              connection: Any, progress: bool) -> dict[str, Any]:
+    """Run what is not stored of the evaluation; every stored record by id.
 
     Each (arm, controller) has its own store, bound to the settings, the arm, the
     controller and its tuned gains: a benchmark folder can grow by arms or controllers,
-    and a rerun with a subset reuses what is there.
+    and a rerun with a subset reuses what is there. The chunks of every pair go to the
+    workers as one pool (:func:`evaluation_chunks`), so that no worker waits while
+    another runs a pair's last chunk.
     """
-    folder = evaluation_folder(out, arm.name, entry.label)
-    gains = next(t.gains for t in tunes if (t.arm, t.label) == (arm.name, entry.label))
-    with ResultStore(folder) as store:
-        store.bind({"settings": _settings(spec.definition()), "arm": plain_data(arm.data),
-                    "controller": entry.label, "fixed": dict(entry.fixed), "gains": gains})
-        # a run lost with its worker is no failure of the law: it runs again
-        stored = {r.id for r in store.records() if not _lost(r)}
-        # alike runs together: a chunk integrates one batch per kind of loop (sampled,
-        # stiff, ...), and its cost is its longest run's
-        todo = sorted((r for r in runs if r.id not in stored),
-                      key=lambda r: (index[r.id][3], index[r.id][2], r.seq))
+    pairs = {(a.name, e.label): (a, e) for a in spec.arms for e in spec.entries}
+    gains = {(t.arm, t.label): t.gains for t in tunes}
+    records: dict[str, Any] = {}
+    with contextlib.ExitStack() as stack:
+        places: dict[tuple[str, str], tuple[ResultStore, Path]] = {}
+        todo: list[Run] = []
+        for pair, (arm, entry) in pairs.items():
+            folder = evaluation_folder(out, *pair)
+            store = stack.enter_context(ResultStore(folder))
+            store.bind({"settings": _settings(spec.definition()), "arm": plain_data(arm.data),
+                        "controller": entry.label, "fixed": dict(entry.fixed),
+                        "gains": gains[pair]})
+            places[pair] = (store, folder)
+            # a run lost with its worker is no failure of the law: it runs again
+            stored = {r.id for r in store.records() if not _lost(r)}
+            todo += [r for r in runs if index[r.id][:2] == pair and r.id not in stored]
         if todo:
-            store_runs(connection, todo, store, folder, keep, progress,
-                       label=f"evaluate {arm.name}/{entry.label}", largest=EVALUATION_CHUNK)
-        records = {r.id: r for r in store.records()}
+            names = ", ".join(a.name for a in spec.arms)
+            store_runs(connection, evaluation_chunks(todo, index), lambda run: places[
+                index[run.id][:2]], keep, progress, label=f"evaluate {names}")
+        for store, _ in places.values():
+            records.update({r.id: r for r in store.records()})
     lost = sum(r.id in records and _lost(records[r.id]) for r in runs)
     if lost:
-        raise ClusterError(f"{lost} evaluation run(s) of {arm.name}/{entry.label} were lost with "
-                           "their workers; run the same command again to run them (what "
-                           "finished is kept)")
+        raise ClusterError(f"{lost} evaluation run(s) were lost with their workers; run the "
+                           "same command again to run them (what finished is kept)")
     return records
+
+
+def evaluation_chunks(todo: list[Run], index: dict[str, tuple[str, str, str, str, int]]
+                      ) -> list[list[Run]]:
+    """The evaluation runs in chunks of alike runs, the costliest first.
+
+    A chunk holds one arm's, one controller's and one condition's runs (tuned and as
+    given: one kind of loop, whose steps are alike), at most :data:`EVALUATION_CHUNK`;
+    its cost is its longest run's (docs/performance.md, tenth pass). The chunks of
+    :data:`COSTLY` conditions go first, so that the last ones to run are short and the
+    workers finish together.
+    """
+    groups: dict[tuple[str, str, str], list[Run]] = {}
+    for run in todo:
+        arm, label, _, condition, _ = index[run.id]
+        groups.setdefault((arm, label, condition), []).append(run)
+    chunks: list[tuple[bool, int, list[Run]]] = []
+    for (_, _, condition), members in groups.items():
+        count = -(-len(members) // EVALUATION_CHUNK)
+        size = -(-len(members) // count)
+        chunks += [(condition not in COSTLY, len(chunks), members[k : k + size])
+                   for k in range(0, len(members), size)]
+    return [chunk for *_, chunk in sorted(chunks, key=lambda c: c[:2])]
 
 
 def _lost(record: RunRecord) -> bool:

@@ -20,7 +20,7 @@ import contextlib
 import json
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -238,7 +238,8 @@ def _run_in(
         startup = time.perf_counter() - start
         if progress:
             _say(f"sweep: running on {connection.description} ({connection.threads} at a time)")
-        done, failed, execution = store_runs(connection, todo, store, out, keep_timeseries,
+        done, failed, execution = store_runs(connection, split(todo, connection.threads),
+                                             lambda run: (store, out), keep_timeseries,
                                              progress)
     summary = SweepSummary(len(runs), skipped_done, skipped_failed, done, failed,
                            connection.description, startup, execution)
@@ -252,16 +253,26 @@ def _say(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
-def store_runs(
-    connection: Connection, todo: list[Run], store: ResultStore, out: Path,
-    keep_timeseries: bool | set[str], progress: bool, label: str = "sweep",
-    largest: int = MAX_CHUNK,
-) -> tuple[int, int, float]:
-    """Submit ``todo`` in chunks, store results as they come; returns (done, failed, s).
+def split(todo: list[Run], threads: int, largest: int = MAX_CHUNK) -> list[list[Run]]:
+    """``todo`` in consecutive chunks of :func:`chunk_size` runs."""
+    size = chunk_size(len(todo), threads, largest)
+    return [todo[k : k + size] for k in range(0, len(todo), size)]
 
-    ``keep_timeseries``: for every run, or for the runs whose ids are in the set (the
-    benchmark keeps one draw's); ``label``: the progress bar's name; ``largest``: the
-    most runs in a chunk (:func:`chunk_size`).
+
+#: Where a run is stored: its store and the folder of its time series.
+Place = Callable[[Run], tuple[ResultStore, Path]]
+
+
+def store_runs(
+    connection: Connection, chunks: list[list[Run]], place: Place,
+    keep_timeseries: bool | set[str], progress: bool, label: str = "sweep",
+) -> tuple[int, int, float]:
+    """Submit the chunks in order, store results as they come; returns (done, failed, s).
+
+    ``place``: each run's store and time-series folder (a sweep has one; a benchmark one
+    per arm and controller, all its chunks in one pool so that no worker waits for
+    another's last chunk); ``keep_timeseries``: for every run, or for the runs whose ids
+    are in the set (the benchmark keeps one draw's); ``label``: the progress bar's name.
     """
     from distributed import as_completed
     from tqdm import tqdm
@@ -269,13 +280,12 @@ def store_runs(
     client = connection.client
     clock = time.perf_counter()
     pending: dict[Any, list[Run]] = {}
-    bar = tqdm(total=len(todo), unit="run", desc=label, file=sys.stderr, disable=not progress,
+    total = sum(len(chunk) for chunk in chunks)
+    bar = tqdm(total=total, unit="run", desc=label, file=sys.stderr, disable=not progress,
                dynamic_ncols=True)
     done = failed = 0
-    size = chunk_size(len(todo), connection.threads, largest)
     try:
-        for k in range(0, len(todo), size):
-            chunk = todo[k : k + size]
+        for chunk in chunks:
             keep = [keep_timeseries if isinstance(keep_timeseries, bool)
                     else run.id in keep_timeseries for run in chunk]
             tasks = [payload(run, k) for run, k in zip(chunk, keep, strict=True)]
@@ -283,8 +293,9 @@ def store_runs(
                                    key=f"{_KEY_PREFIX}{chunk[0].id}-{len(chunk)}", pure=False)
             pending[future] = chunk
         finished = as_completed(list(pending), loop=client.loop)
-        keys = {f.key for f in pending}
-        last_poll, running, left = 0.0, 0, len(todo)
+        sizes = {f.key: len(chunk) for f, chunk in pending.items()}
+        widest = max(sizes.values(), default=0)
+        last_poll, running, left = 0.0, 0, total
         while pending:
             batch = finished.next_batch(block=False)
             stored = 0
@@ -307,6 +318,7 @@ def store_runs(
                 else:
                     outcomes = [lost_outcome(run, future) for run in chunk]
                 for run, outcome in zip(chunk, outcomes, strict=True):
+                    store, out = place(run)
                     series = outcome.get("timeseries")
                     if series is not None:
                         write_columns(
@@ -323,11 +335,11 @@ def store_runs(
             now = time.perf_counter()
             if progress and (batch or now - last_poll > _RUNNING_POLL_S):
                 if now - last_poll > _RUNNING_POLL_S:
-                    running = _running(client, keys) * size
+                    running = _running(client, sizes)
                     last_poll = now
-                bar.set_postfix_str(
-                    f"done {done}, failed {failed}, "
-                    f"running {min(running, left, connection.threads * size)}",
+                bar.set_postfix_str(  # a worker holds more tasks than it runs at once
+                    f"done {done}, failed {failed}, running "
+                    f"{min(running, left, connection.threads * widest)}",
                     refresh=False,
                 )
                 bar.update(stored)
@@ -341,10 +353,13 @@ def store_runs(
                 client.cancel(list(pending), force=True)
 
 
-def _running(client: Any, keys: set[str]) -> int:
-    """How many of our tasks the scheduler has assigned to workers right now."""
+def _running(client: Any, sizes: dict[str, int]) -> int:
+    """How many of our runs the scheduler has assigned to workers right now.
+
+    ``sizes``: the runs of each of our tasks, by key.
+    """
     try:
         processing = client.processing()
     except Exception:  # the count is informative only
         return 0
-    return sum(1 for tasks in processing.values() for key in tasks if key in keys)
+    return sum(sizes.get(key, 0) for tasks in processing.values() for key in tasks)

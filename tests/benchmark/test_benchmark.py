@@ -137,6 +137,47 @@ def test_held_out_draws_are_the_same_for_every_controller():
     assert train[1].section("joints") != a.section("joints")  # training draws differ
 
 
+def test_every_arm_runs_away_at_ten_times_its_effort(tmp_path):
+    """The benchmark's runs stop once a law commands 10 x the URDF's largest effort; a
+    scenario file's own bound is kept."""
+    from flexarm.benchmark.arms import RUNAWAY_FACTOR
+
+    arm = arm_scenario("note")
+    assert RUNAWAY_FACTOR == 10.0
+    assert arm.to_run().settings.runaway_torque == 10 * torque_limit(arm) == 1e4
+    own = tmp_path / "own.toml"
+    own.write_text('name = "own"\n[simulation]\nrunaway_torque = 50.0\n')
+    assert arm_scenario(str(own)).section("simulation")["runaway_torque"] == 50.0
+    assert plan.condition_scenario(plan.with_entry(arm, plan.entries(["pd"])[0]), "rate", 0,
+                                   0).to_run().settings.runaway_torque == 1e4
+
+
+def test_evaluation_chunks_hold_alike_runs_the_costly_first():
+    """Every run once; a chunk is one arm's, controller's and condition's runs (tuned and
+    as given), at most EVALUATION_CHUNK; the 500 Hz condition's chunks go first."""
+    from types import SimpleNamespace
+
+    from flexarm.benchmark.runner import EVALUATION_CHUNK, evaluation_chunks
+
+    runs, index = [], {}
+    for arm in ("a", "b"):
+        for label in ("fuzzy", "pd"):
+            for variant in ("given", "tuned"):
+                for condition in plan.CONDITIONS:
+                    for draw in range(10):
+                        run = SimpleNamespace(id=f"{arm}{label}{variant}{condition}{draw}")
+                        runs.append(run)
+                        index[run.id] = (arm, label, variant, condition, draw)
+    chunks = evaluation_chunks(runs, index)
+    assert sorted(r.id for c in chunks for r in c) == sorted(r.id for r in runs)
+    kinds = [{index[r.id][:2] + index[r.id][3:4] for r in c} for c in chunks]
+    assert all(len(k) == 1 for k in kinds)
+    assert all(len(c) <= EVALUATION_CHUNK for c in chunks)
+    assert {len(c) for c in chunks} == {10}  # 20 runs a kind: two chunks of 10, not 16 + 4
+    costly = [next(iter(k))[2] == "rate" for k in kinds]
+    assert costly == sorted(costly, reverse=True) and sum(costly) == 8
+
+
 def test_arm_start_seeds_the_inverse_kinematics():
     data = dict(load_scenario("nominal").data)
     data["arm"] = {"start": [0.1, 0.2, 0.3]}
