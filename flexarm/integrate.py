@@ -101,9 +101,10 @@ class Problem:
     With ``carry``, a piece after the first starts with the step size the last step
     proposed (one evaluation, f at the cut) instead of the initial-step probe (two, and
     from a state at rest a first step of 1e-6 s that takes four more to grow): a
-    sampled run's cuts are the arrivals of its held torque, every period, where nothing
-    but the torque changes. ``first_step`` starts the first piece so too (a piece of
-    such a run integrated alone, :func:`flexarm.drive.advance`).
+    sampled run's cuts are the arrivals of its held torque, every period, and the
+    switches of its disturbance, where an input jumps; the error control rejects a
+    carried step too long for the new piece. ``first_step`` starts the first piece so
+    too (a piece of such a run integrated alone, :func:`flexarm.drive.advance`).
     """
 
     y0: np.ndarray

@@ -221,18 +221,20 @@ class ClosedLoop:
         return x_plant if self.perturbations.noise is None else self.perturbations.measure(
             t, x_plant)
 
-    def derivative(self, t: np.ndarray, X: np.ndarray) -> np.ndarray:
+    def derivative(self, t: np.ndarray, X: np.ndarray, failed: Sequence[int] = ()
+                   ) -> np.ndarray:
         """ẋ (N, size) of the rows at times t (N,) and states X (N, size).
 
         The controller sees the measurement x + n(t); the plant moves under the applied
         (saturated) torque and the external link torque, with its own link terms at the
-        true (q, q̇). A sampled run's plant moves under its held torque.
+        true (q, q̇). A sampled run's plant moves under its held torque. ``failed``: rows
+        that have failed already (their results unused; not checked again).
         """
         lay = self.layout
         n = lay.n
         if lay.sampled:
             x_plant, held = X[:, : 4 * n], X[:, lay.held]
-            self._runaway(t, X, held)
+            self._runaway(t, X, held, failed)
             return np.concatenate([self.plant_derivative(
                 t, x_plant, held, self.terms(x_plant[:, :n], x_plant[:, n : 2 * n])),
                 np.zeros_like(held)], axis=1)
@@ -247,13 +249,14 @@ class ClosedLoop:
             raise SimulationError(self.failure(
                 r, f"controller {c.name!r} ({type(c).__qualname__}) returned a non-finite "
                 f"torque {tau[r].tolist()} N·m", float(t[r]), X[r]))
-        self._runaway(t, X, tau)
+        self._runaway(t, X, tau, failed)
         plant_terms = terms if self.true_terms is None else self.true_terms(
             x_plant[:, :n], x_plant[:, n : 2 * n])
         return np.concatenate([self.plant_derivative(t, x_plant, tau, plant_terms),
                                obs.dy_ref, dz], axis=1)
 
-    def _runaway(self, t: np.ndarray, X: np.ndarray, tau: np.ndarray) -> None:
+    def _runaway(self, t: np.ndarray, X: np.ndarray, tau: np.ndarray,
+                 failed: Sequence[int]) -> None:
         """Raise for the first row whose commanded torque is beyond its runaway bound.
 
         :meth:`evaluate` then finds every such row, row by row; they fail alone.
@@ -262,11 +265,13 @@ class ClosedLoop:
             return
         peak = np.abs(tau).max(axis=1)
         beyond = peak > self.runaway
+        beyond[list(failed)] = False
         if beyond.any():
             r = int(np.flatnonzero(beyond)[0])
             raise SimulationError(self.failure(
-                r, f"the run ran away (a commanded torque of {peak[r]:.4g} N·m, beyond "
-                f"simulation.runaway_torque = {self.runaway[r]:g} N·m)", float(t[r]), X[r]))
+                r, f"the run ran away (a commanded torque of {peak[r]:.6g} N·m, beyond "
+                f"simulation.runaway_torque = {self.runaway[r]:.6g} N·m)", float(t[r]),
+                X[r]))
 
     def plant_derivative(self, t: np.ndarray, x_plant: np.ndarray, tau: np.ndarray,
                          terms: Any) -> np.ndarray:
@@ -296,7 +301,7 @@ class ClosedLoop:
             rows = list(failed)
             X[rows] = safe[rows]
         try:
-            return self.derivative(t, X)
+            return self.derivative(t, X, list(failed))
         except Exception:  # one row raised: row by row to find it, the others go on
             F = np.zeros_like(X)
             for r in range(t.size):

@@ -10,8 +10,8 @@ The plant is integrated with adaptive steps in between, like any run: the arriva
 breakpoints of the integration (cuts, :func:`flexarm.simulate.prepare`), where the held
 torque jumps, and at each cut :meth:`Sampler.at_cut` gives the held torque of the next
 piece, which the integrated state carries (:class:`flexarm.loop.Layout`, ``sampled``);
-the step size is carried across the cut (``Problem.carry``: only the torque changes
-there). A sample changes nothing the plant's right-hand side reads, so it is not a cut: the
+the step size is carried across the cut (``Problem.carry``: an input jumps there, the
+state does not). A sample changes nothing the plant's right-hand side reads, so it is not a cut: the
 integrator passes it, and its state comes from the step's dense output
 (:attr:`flexarm.integrate.Integration.crossed`, :meth:`Sampler.at_sample`), as accurate
 as the steps (Shampine's interpolant of the Dormand–Prince steps). Cutting at every

@@ -49,7 +49,7 @@ def arm_scenario(arm: str | Path | Scenario) -> Scenario:
     """The scenario of one benchmark arm: a name of :data:`ARMS`, a TOML file, a Scenario.
 
     With ``simulation.runaway_torque`` at :data:`RUNAWAY_FACTOR` x :func:`torque_limit`
-    unless the scenario gives its own.
+    unless the scenario gives its own (or runs on MuJoCo, which has no such check).
 
     Raises:
         ScenarioError: an unknown name or a bad file, or a URDF without effort limits;
@@ -57,8 +57,9 @@ def arm_scenario(arm: str | Path | Scenario) -> Scenario:
             flexarm[examples]``) for ``ur5`` or ``panda``.
     """
     scenario = _arm(arm)
-    if "runaway_torque" in scenario.section("simulation"):
-        return scenario
+    simulation = scenario.section("simulation")
+    if "runaway_torque" in simulation or simulation.get("engine") == "mujoco":
+        return scenario  # its own bound; MuJoCo's engine has none
     return scenario.with_values("simulation",
                                 runaway_torque=RUNAWAY_FACTOR * torque_limit(scenario))
 

@@ -27,7 +27,7 @@ from flexarm.errors import ClusterError, ExportError, ScenarioError
 from flexarm.output.results import atomic_path
 from flexarm.scenario import Scenario
 from flexarm.sweep.cluster import check_cluster_choice, open_cluster
-from flexarm.sweep.runner import LOST, folder_lock, store_runs
+from flexarm.sweep.runner import LOST, chunk_size, folder_lock, store_runs
 from flexarm.sweep.spec import Run, plain_data
 from flexarm.sweep.store import ResultStore, RunRecord
 from flexarm.tuning.report import trial_status
@@ -190,8 +190,9 @@ def _evaluate(spec: BenchmarkSpec, tunes: list[Tuned], runs: list[Run],
             todo += [r for r in runs if index[r.id][:2] == pair and r.id not in stored]
         if todo:
             names = ", ".join(a.name for a in spec.arms)
-            store_runs(connection, evaluation_chunks(todo, index), lambda run: places[
-                index[run.id][:2]], keep, progress, label=f"evaluate {names}")
+            store_runs(connection, evaluation_chunks(todo, index, connection.threads),
+                       lambda run: places[index[run.id][:2]], keep, progress,
+                       label=f"evaluate {names}")
         for store, _ in places.values():
             records.update({r.id: r for r in store.records()})
     lost = sum(r.id in records and _lost(records[r.id]) for r in runs)
@@ -201,23 +202,25 @@ def _evaluate(spec: BenchmarkSpec, tunes: list[Tuned], runs: list[Run],
     return records
 
 
-def evaluation_chunks(todo: list[Run], index: dict[str, tuple[str, str, str, str, int]]
-                      ) -> list[list[Run]]:
+def evaluation_chunks(todo: list[Run], index: dict[str, tuple[str, str, str, str, int]],
+                      threads: int) -> list[list[Run]]:
     """The evaluation runs in chunks of alike runs, the costliest first.
 
     A chunk holds one arm's, one controller's and one condition's runs (tuned and as
-    given: one kind of loop, whose steps are alike), at most :data:`EVALUATION_CHUNK`;
-    its cost is its longest run's (docs/performance.md, tenth pass). The chunks of
-    :data:`COSTLY` conditions go first, so that the last ones to run are short and the
-    workers finish together.
+    given: one kind of loop, whose steps are alike), at most :data:`EVALUATION_CHUNK`
+    and at most a share of ``todo`` for each worker thread (a rerun with a few runs
+    left); its cost is its longest run's (docs/performance.md, tenth pass). The chunks
+    of :data:`COSTLY` conditions go first, so that the last ones to run are short and
+    the workers finish together.
     """
     groups: dict[tuple[str, str, str], list[Run]] = {}
     for run in todo:
         arm, label, _, condition, _ = index[run.id]
         groups.setdefault((arm, label, condition), []).append(run)
     chunks: list[tuple[bool, int, list[Run]]] = []
+    largest = chunk_size(len(todo), threads, EVALUATION_CHUNK)
     for (_, _, condition), members in groups.items():
-        count = -(-len(members) // EVALUATION_CHUNK)
+        count = -(-len(members) // largest)
         size = -(-len(members) // count)
         chunks += [(condition not in COSTLY, len(chunks), members[k : k + size])
                    for k in range(0, len(members), size)]
@@ -248,7 +251,8 @@ def _bind(out: Path, definition: dict[str, Any]) -> None:
                               "--out, or delete the folder to start over") from exc
         if bound != json.loads(text):
             raise ExportError(f"{out} holds a benchmark of other settings (budget, draws, "
-                              "seed, conditions or the objective); choose another --out, or "
+                              "seed, conditions, the objective or the runaway factor, or one "
+                              "made before a setting existed); choose another --out, or "
                               "delete it to start over")
         return
     out.mkdir(parents=True, exist_ok=True)

@@ -168,7 +168,7 @@ def test_evaluation_chunks_hold_alike_runs_the_costly_first():
                         run = SimpleNamespace(id=f"{arm}{label}{variant}{condition}{draw}")
                         runs.append(run)
                         index[run.id] = (arm, label, variant, condition, draw)
-    chunks = evaluation_chunks(runs, index)
+    chunks = evaluation_chunks(runs, index, threads=2)
     assert sorted(r.id for c in chunks for r in c) == sorted(r.id for r in runs)
     kinds = [{index[r.id][:2] + index[r.id][3:4] for r in c} for c in chunks]
     assert all(len(k) == 1 for k in kinds)
@@ -176,6 +176,8 @@ def test_evaluation_chunks_hold_alike_runs_the_costly_first():
     assert {len(c) for c in chunks} == {10}  # 20 runs a kind: two chunks of 10, not 16 + 4
     costly = [next(iter(k))[2] == "rate" for k in kinds]
     assert costly == sorted(costly, reverse=True) and sum(costly) == 8
+    few = evaluation_chunks(runs[:8], index, threads=2)  # a rerun with 8 runs left
+    assert [len(c) for c in few] == [4, 4]  # a chunk for each worker thread
 
 
 def test_arm_start_seeds_the_inverse_kinematics():
