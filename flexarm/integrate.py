@@ -165,7 +165,7 @@ class Integration:
     """
 
     _ROW_FIELDS = ("t", "y", "f", "h_abs", "rtol", "atol", "piece", "end", "low", "high",
-                   "final", "starting", "resuming", "carry", "rejected", "evaluations",
+                   "final", "starting", "resuming", "rejected", "evaluations",
                    "steps", "rejections", "stiff", "nonstiff", "offset", "size",
                    "sample_times", "next_sample", "event_times", "next_event")
 
@@ -195,7 +195,6 @@ class Integration:
         # f and h of the piece not yet known (starting), or f only (resuming: h carried)
         self.resuming = np.array([p.first_step is not None for p in self.problems])
         self.starting = ~self.resuming
-        self.carry = np.array([p.carry for p in self.problems])
         self.rejected = np.zeros(rows, dtype=bool)  # the current step was rejected once
         #: right-hand-side evaluations, accepted and rejected steps per row
         self.evaluations = np.zeros(rows, dtype=int)
@@ -370,7 +369,7 @@ class Integration:
             self.end[r] = cuts[self.piece[r] + 1]
             self.low[r], self.high[r] = self.problems[r].inputs[self.piece[r]]
             self.final[r] = self.piece[r] + 2 == len(cuts)
-            if self.carry[r]:
+            if self.problems[r].carry:
                 self.resuming[r] = True
             else:
                 self.starting[r] = True

@@ -217,14 +217,15 @@ def evaluation_chunks(todo: list[Run], index: dict[str, tuple[str, str, str, str
     for run in todo:
         arm, label, _, condition, _ = index[run.id]
         groups.setdefault((arm, label, condition), []).append(run)
-    chunks: list[tuple[bool, int, list[Run]]] = []
+    chunks: list[tuple[bool, list[Run]]] = []
     largest = chunk_size(len(todo), threads, EVALUATION_CHUNK)
     for (_, _, condition), members in groups.items():
         count = -(-len(members) // largest)
         size = -(-len(members) // count)
-        chunks += [(condition not in COSTLY, len(chunks), members[k : k + size])
+        chunks += [(condition not in COSTLY, members[k : k + size])
                    for k in range(0, len(members), size)]
-    return [chunk for *_, chunk in sorted(chunks, key=lambda c: c[:2])]
+    # a stable sort: the costly first, each part in the order of todo
+    return [chunk for _, chunk in sorted(chunks, key=lambda c: c[0])]
 
 
 def _lost(record: RunRecord) -> bool:
